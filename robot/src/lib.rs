@@ -1,0 +1,24 @@
+//! The robot's contract, shared untouched by the digital twin and the real robot.
+//!
+//! What lives here: the quadruped's URDF, its configuration (per-servo calibration from the
+//! normalized command range to joint angles, the servo's datasheet physics) and the message types
+//! that cross the link (servo command, telemetry, motion-capture pose).
+//!
+//! Dependencies: serde and toml only. This crate must not depend on any other crate of ours, nor
+//! on a physics engine or a learning library: firmware authors read it without the rest.
+
+mod config;
+mod error;
+mod msg;
+
+pub use config::{JointCalibration, RobotConfig, ServoSpec, resolve_relative};
+pub use error::RobotError;
+pub use msg::{
+    ImuReading, LEG_NAMES, MocapPose, NUM_SERVOS, RangeReading, SCHEMA_VERSION, ServoCommand,
+    Telemetry,
+};
+
+/// The shipped quadruped's URDF, embedded so that the default run needs no files on disk.
+pub const DEFAULT_URDF: &str = include_str!("../urdf/quaid.urdf");
+/// The shipped robot configuration (Hitec D85MG servos at 6.0 V), embedded likewise.
+pub const DEFAULT_ROBOT_CONFIG: &str = include_str!("../quaid.toml");

@@ -1,0 +1,76 @@
+//! The messages that cross the link between the trainer and a robot (real or twin).
+//!
+//! Every message carries a sequence number and a timestamp from its producer's clock, so that a
+//! receiver can detect loss, reordering and staleness on its own. The wire encoding and topics
+//! are specified in `PROTOCOL.md`; these are the in-memory forms.
+
+use serde::{Deserialize, Serialize};
+
+/// Number of servos: four legs of thigh (hip pitch) and knee.
+pub const NUM_SERVOS: usize = 8;
+/// Leg order used for every per-servo array: front-left, front-right, rear-left, rear-right.
+/// Within a leg the hip servo comes first, then the knee: index = 2 * leg + {0: hip, 1: knee}.
+pub const LEG_NAMES: [&str; 4] = ["fl", "fr", "rl", "rr"];
+/// Version of the message schema; bumped on any incompatible change.
+pub const SCHEMA_VERSION: u32 = 1;
+
+/// Servo targets for all eight servos, in the normalized range [-1, 1].
+///
+/// The robot maps each target through its calibration (`RobotConfig::joints`) to a joint angle.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ServoCommand {
+    /// Sender's sequence number, strictly increasing within a session.
+    pub seq: u64,
+    /// Sender's clock when the command was issued, in microseconds.
+    pub t_us: u64,
+    /// Normalized targets, one per servo in `LEG_NAMES` order (hip, knee per leg).
+    pub targets: [f32; NUM_SERVOS],
+}
+
+/// What the robot reports about itself once per telemetry period.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Telemetry {
+    /// Robot's sequence number for telemetry.
+    pub seq: u64,
+    /// Robot clock (time since boot) when the sample was taken, in microseconds.
+    pub t_us: u64,
+    /// Measured servo positions, normalized like the command (the servo's own readback).
+    pub positions: [f32; NUM_SERVOS],
+    /// Estimated current drawn by each servo, in amperes.
+    pub current_a: [f32; NUM_SERVOS],
+    /// Sequence number of the last command the robot applied (0 before the first).
+    pub last_cmd_seq: u64,
+    /// On-board IMU reading, when the robot has one.
+    pub imu: Option<ImuReading>,
+    /// Forward time-of-flight range reading, when the robot has one.
+    pub range: Option<RangeReading>,
+}
+
+/// On-board IMU: fused orientation (its yaw drifts, as an IMU without magnetometer does).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ImuReading {
+    /// Orientation quaternion (w, x, y, z), body to world, z up.
+    pub quat_wxyz: [f32; 4],
+    /// Angular rate in the body frame, rad/s.
+    pub gyro_rad_s: [f32; 3],
+}
+
+/// Forward-looking time-of-flight range sensor.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RangeReading {
+    /// Measured distance in metres; `None` when nothing is within range.
+    pub distance_m: Option<f32>,
+}
+
+/// Body pose from the motion-capture system, published independently of the robot's telemetry.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MocapPose {
+    /// Motion-capture frame number.
+    pub seq: u64,
+    /// Motion-capture clock at the moment of exposure, in microseconds.
+    pub t_us: u64,
+    /// Body position in the platform frame (x along the platform's long side, z up), metres.
+    pub position_m: [f32; 3],
+    /// Body orientation quaternion (w, x, y, z), body to platform frame.
+    pub quat_wxyz: [f32; 4],
+}

@@ -1,0 +1,344 @@
+//! The twin's configuration: one TOML tree, sections by topic, units in the field names.
+//!
+//! The embedded `twin.toml` is the single source of the defaults: a user's file is merged over it
+//! key by key, then the result is checked (`deny_unknown_fields` catches a misspelt key, and
+//! `validate` names any value outside its physical range).
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::SimError;
+
+/// The embedded default configuration.
+pub const DEFAULT_TWIN_CONFIG: &str = include_str!("../twin.toml");
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TwinConfig {
+    /// Seed for every random draw of the twin.
+    pub seed: u64,
+    pub robot: RobotSection,
+    pub physics: PhysicsConfig,
+    pub servo_link: ServoLinkConfig,
+    pub mocap: MocapConfig,
+    pub imu: ImuConfig,
+    pub range: RangeConfig,
+    pub platform: PlatformConfig,
+    pub domain_rand: DomainRandConfig,
+    pub gait: GaitConfig,
+    /// Directory that relative paths in this configuration are resolved against.
+    #[serde(skip)]
+    pub base_dir: PathBuf,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSection {
+    /// "builtin" or a path to a robot configuration TOML.
+    pub config: String,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PhysicsConfig {
+    pub physics_hz: f32,
+    pub control_period_s: f32,
+    pub solver_iterations: usize,
+    pub ground_friction: f32,
+    /// rapier's friction model: "simplified" (one friction constraint per contact manifold,
+    /// rapier's default) or "coulomb" (one per contact point).
+    pub friction_model: FrictionModelName,
+    /// Let rapier reuse contact points of pairs that moved less than its recycle distance.
+    pub contact_recycling: bool,
+    /// Solve friction in rapier's biased pass too (stops the standing creep; see twin.toml).
+    pub friction_in_bias_pass: bool,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FrictionModelName {
+    Simplified,
+    Coulomb,
+}
+
+impl PhysicsConfig {
+    pub fn dt_s(&self) -> f32 {
+        1.0 / self.physics_hz
+    }
+    /// Physics steps per control period (validated to be a whole number).
+    pub fn substeps(&self) -> usize {
+        (self.control_period_s * self.physics_hz).round() as usize
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServoLinkConfig {
+    pub latency_s: f32,
+    pub jitter_s: f32,
+    pub readback_noise_rad: f32,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MocapConfig {
+    pub rate_hz: f32,
+    pub latency_s: f32,
+    pub position_noise_m: f32,
+    pub orientation_noise_rad: f32,
+    pub dropout_probability: f32,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImuConfig {
+    pub enabled: bool,
+    pub orientation_noise_rad: f32,
+    pub yaw_drift_rad_s: f32,
+    pub gyro_noise_rad_s: f32,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RangeConfig {
+    pub enabled: bool,
+    pub max_range_m: f32,
+    pub noise_m: f32,
+    pub mount_m: [f32; 3],
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ResetPlacement {
+    /// Carry the robot back to the start position.
+    Center,
+    /// Put it back a margin inside the edge it crossed.
+    Inside,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ResetYaw {
+    Keep,
+    FaceCenter,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlatformConfig {
+    pub size_x_m: f32,
+    pub size_y_m: f32,
+    pub wall_height_m: f32,
+    pub start_m: [f32; 2],
+    pub start_yaw_rad: f32,
+    pub reset: ResetPlacement,
+    pub reset_yaw: ResetYaw,
+    pub reset_margin_m: f32,
+    pub fall_tilt_deg: f32,
+    pub fall_duration_s: f32,
+}
+
+impl PlatformConfig {
+    pub fn contains(&self, x: f32, y: f32) -> bool {
+        x.abs() <= self.size_x_m / 2.0 && y.abs() <= self.size_y_m / 2.0
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DomainRandConfig {
+    pub enabled: bool,
+    pub ground_friction: [f32; 2],
+    pub link_mass_scale: [f32; 2],
+    pub servo_speed_scale: [f32; 2],
+    pub servo_torque_scale: [f32; 2],
+    pub servo_latency_s: [f32; 2],
+    pub servo_trim_rad: [f32; 2],
+    pub mocap_latency_s: [f32; 2],
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GaitConfig {
+    pub frequency_hz: f32,
+    pub hip_amplitude_rad: f32,
+    pub knee_lift_rad: f32,
+    pub ramp_s: f32,
+}
+
+impl Default for TwinConfig {
+    fn default() -> Self {
+        Self::from_toml_str("", "<builtin twin>", PathBuf::from("."))
+            .unwrap_or_else(|e| panic!("the embedded twin configuration is invalid: {e}"))
+    }
+}
+
+impl TwinConfig {
+    /// Parses `text` merged over the embedded defaults, then validates it.
+    pub fn from_toml_str(text: &str, origin: &str, base_dir: PathBuf) -> Result<Self, SimError> {
+        let parse = |t: &str, o: &str| {
+            t.parse::<toml::Table>().map_err(|e| SimError::Parse { origin: o.to_string(), message: e.to_string() })
+        };
+        let mut merged = parse(DEFAULT_TWIN_CONFIG, "<builtin twin>")?;
+        merge(&mut merged, parse(text, origin)?);
+        let mut config: Self = toml::Value::Table(merged)
+            .try_into()
+            .map_err(|e: toml::de::Error| SimError::Parse { origin: origin.to_string(), message: e.to_string() })?;
+        config.base_dir = base_dir;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Reads a configuration file; relative paths in it resolve against its directory.
+    pub fn load(path: &Path) -> Result<Self, SimError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| SimError::Io { what: "twin configuration", path: path.to_path_buf(), source })?;
+        let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        Self::from_toml_str(&text, &path.display().to_string(), dir)
+    }
+
+    /// Checks every value against its physical range; the error names the field.
+    pub fn validate(&self) -> Result<(), SimError> {
+        let p = &self.physics;
+        check("physics.physics_hz", p.physics_hz, 30.0, 10_000.0)?;
+        check("physics.control_period_s", p.control_period_s, 0.001, 10.0)?;
+        let steps = p.control_period_s * p.physics_hz;
+        if (steps - steps.round()).abs() > 1e-3 || steps.round() < 1.0 {
+            return Err(SimError::OutOfRange {
+                field: "physics.control_period_s".into(),
+                value: p.control_period_s.to_string(),
+                expected: format!("a whole number (>= 1) of physics steps of 1/{} s", p.physics_hz),
+            });
+        }
+        if !(1..=64).contains(&p.solver_iterations) {
+            return Err(SimError::OutOfRange {
+                field: "physics.solver_iterations".into(),
+                value: p.solver_iterations.to_string(),
+                expected: "1 to 64".into(),
+            });
+        }
+        check("physics.ground_friction", p.ground_friction, 0.0, 5.0)?;
+        let s = &self.servo_link;
+        check("servo_link.latency_s", s.latency_s, 0.0, 1.0)?;
+        check("servo_link.jitter_s", s.jitter_s, 0.0, 1.0)?;
+        check("servo_link.readback_noise_rad", s.readback_noise_rad, 0.0, 1.0)?;
+        let m = &self.mocap;
+        check("mocap.rate_hz", m.rate_hz, 1.0, 2000.0)?;
+        check("mocap.latency_s", m.latency_s, 0.0, 1.0)?;
+        check("mocap.position_noise_m", m.position_noise_m, 0.0, 1.0)?;
+        check("mocap.orientation_noise_rad", m.orientation_noise_rad, 0.0, 1.0)?;
+        check("mocap.dropout_probability", m.dropout_probability, 0.0, 1.0)?;
+        let i = &self.imu;
+        check("imu.orientation_noise_rad", i.orientation_noise_rad, 0.0, 1.0)?;
+        check("imu.yaw_drift_rad_s", i.yaw_drift_rad_s, -1.0, 1.0)?;
+        check("imu.gyro_noise_rad_s", i.gyro_noise_rad_s, 0.0, 10.0)?;
+        let r = &self.range;
+        check("range.max_range_m", r.max_range_m, 0.01, 100.0)?;
+        check("range.noise_m", r.noise_m, 0.0, 1.0)?;
+        for (k, v) in r.mount_m.iter().enumerate() {
+            check(&format!("range.mount_m[{k}]"), *v, -1.0, 1.0)?;
+        }
+        let pl = &self.platform;
+        check("platform.size_x_m", pl.size_x_m, 0.2, 1000.0)?;
+        check("platform.size_y_m", pl.size_y_m, 0.2, 1000.0)?;
+        check("platform.wall_height_m", pl.wall_height_m, 0.0, 10.0)?;
+        check("platform.start_yaw_rad", pl.start_yaw_rad, -10.0, 10.0)?;
+        check("platform.reset_margin_m", pl.reset_margin_m, 0.0, pl.size_x_m.min(pl.size_y_m) / 2.0)?;
+        check("platform.fall_tilt_deg", pl.fall_tilt_deg, 1.0, 180.0)?;
+        check("platform.fall_duration_s", pl.fall_duration_s, 0.0, 60.0)?;
+        if !pl.contains(pl.start_m[0], pl.start_m[1]) {
+            return Err(SimError::OutOfRange {
+                field: "platform.start_m".into(),
+                value: format!("{:?}", pl.start_m),
+                expected: format!("a point on the {} × {} m platform", pl.size_x_m, pl.size_y_m),
+            });
+        }
+        let d = &self.domain_rand;
+        let ranges = [
+            ("domain_rand.ground_friction", d.ground_friction, 0.0, 5.0),
+            ("domain_rand.link_mass_scale", d.link_mass_scale, 0.1, 10.0),
+            ("domain_rand.servo_speed_scale", d.servo_speed_scale, 0.1, 10.0),
+            ("domain_rand.servo_torque_scale", d.servo_torque_scale, 0.1, 10.0),
+            ("domain_rand.servo_latency_s", d.servo_latency_s, 0.0, 1.0),
+            ("domain_rand.servo_trim_rad", d.servo_trim_rad, -0.5, 0.5),
+            ("domain_rand.mocap_latency_s", d.mocap_latency_s, 0.0, 1.0),
+        ];
+        for (field, [lo, hi], min, max) in ranges {
+            check(field, lo, min, max)?;
+            check(field, hi, min, max)?;
+            if lo > hi {
+                return Err(SimError::OutOfRange {
+                    field: field.into(),
+                    value: format!("[{lo}, {hi}]"),
+                    expected: "[low, high] with low <= high".into(),
+                });
+            }
+        }
+        let g = &self.gait;
+        check("gait.frequency_hz", g.frequency_hz, 0.0, 20.0)?;
+        check("gait.hip_amplitude_rad", g.hip_amplitude_rad, -3.0, 3.0)?;
+        check("gait.knee_lift_rad", g.knee_lift_rad, 0.0, 3.0)?;
+        check("gait.ramp_s", g.ramp_s, 0.0, 3600.0)?;
+        Ok(())
+    }
+
+    /// The robot configuration file, if not the builtin one.
+    pub fn robot_config_path(&self) -> Option<PathBuf> {
+        (self.robot.config != "builtin").then(|| quaid_robot::resolve_relative(&self.base_dir, &self.robot.config))
+    }
+}
+
+fn check(field: &str, value: f32, min: f32, max: f32) -> Result<(), SimError> {
+    if value.is_finite() && (min..=max).contains(&value) {
+        Ok(())
+    } else {
+        Err(SimError::OutOfRange { field: field.into(), value: value.to_string(), expected: format!("in [{min}, {max}]") })
+    }
+}
+
+/// Deep-merges `over` into `base`: tables merge key by key, anything else replaces.
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(key, v);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn partial_file_keeps_defaults() {
+        let c = TwinConfig::from_toml_str("[mocap]\nrate_hz = 240.0\n", "t", ".".into()).unwrap();
+        assert_eq!(c.mocap.rate_hz, 240.0);
+        assert_eq!(c.mocap.latency_s, TwinConfig::default().mocap.latency_s);
+    }
+
+    #[test]
+    fn bad_values_name_the_field() {
+        for (text, field) in [
+            ("[mocap]\ndropout_probability = 1.5", "mocap.dropout_probability"),
+            ("[physics]\ncontrol_period_s = 0.051", "physics.control_period_s"),
+            ("[platform]\nstart_m = [5.0, 0.0]", "platform.start_m"),
+            ("[domain_rand]\nlink_mass_scale = [1.2, 0.9]", "domain_rand.link_mass_scale"),
+            ("[servo_link]\nlatency_s = nan", "servo_link.latency_s"),
+        ] {
+            let err = TwinConfig::from_toml_str(text, "t", ".".into()).unwrap_err().to_string();
+            assert!(err.contains(field), "{text}: {err}");
+        }
+    }
+
+    #[test]
+    fn misspelt_keys_are_refused() {
+        let err = TwinConfig::from_toml_str("[mocap]\nrate = 100.0", "t", ".".into()).unwrap_err().to_string();
+        assert!(err.contains("rate"), "{err}");
+        let err = TwinConfig::from_toml_str("[platfrom]\nsize_x_m = 3.0", "t", ".".into()).unwrap_err().to_string();
+        assert!(err.contains("platfrom"), "{err}");
+    }
+}

@@ -1,0 +1,27 @@
+//! The digital twin: the quadruped's URDF in rapier3d, with hobby-servo, motion-capture and
+//! on-board sensor models, on the paper's 3.5 m × 2.5 m platform.
+//!
+//! The twin produces exactly the streams the hardware produces (servo telemetry, mocap poses)
+//! and takes exactly its input (servo commands). It emulates the person at the platform, who
+//! puts the robot back when it leaves the platform or falls, and counts those interventions.
+//!
+//! Dependencies: `quaid-robot` (the contract) and the physics stack. It must not depend on the
+//! learner or the models: the twin cannot know who drives it.
+
+mod config;
+mod error;
+mod mocap;
+pub mod report;
+pub mod scripted;
+mod sensors;
+pub mod servo;
+mod twin;
+mod world;
+
+pub use config::{
+    DEFAULT_TWIN_CONFIG, DomainRandConfig, FrictionModelName, GaitConfig, ImuConfig, MocapConfig, PhysicsConfig, PlatformConfig,
+    RangeConfig, ResetPlacement, ResetYaw, RobotSection, ServoLinkConfig, TwinConfig,
+};
+pub use error::SimError;
+pub use twin::{Intervention, InterventionKind, StepOutput, Truth, Twin, TwinStats};
+pub use world::{BuildParams, Placement, RobotModel};

@@ -1,0 +1,386 @@
+//! The twin: one simulated robot on its platform, driven exactly as the real one is.
+//!
+//! The in-process API is the robot's and the motion-capture system's: apply a servo command,
+//! advance one control period, read the telemetry and mocap frames that arrived. The only
+//! other output is what the person at the platform records (interventions). Ground truth
+//! exists for tests and reports only (`Twin::truth`), never for the learner.
+
+use std::collections::VecDeque;
+
+use quaid_robot::{MocapPose, NUM_SERVOS, ServoCommand, Telemetry};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rapier3d::prelude::{Pose, Vec3};
+use serde::Serialize;
+
+use crate::mocap::{Mocap, MocapParams, quat_wxyz};
+use crate::sensors::{Imu, RangeSensor};
+use crate::servo::{Servo, ServoParams};
+use crate::world::{BuildParams, Placement, RobotModel, World};
+use crate::{ResetPlacement, ResetYaw, SimError, TwinConfig};
+
+/// Why the person at the platform had to step in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InterventionKind {
+    LeftPlatform,
+    Fell,
+}
+
+/// One manual reset: when, why, where the robot was and where it was put back.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Intervention {
+    pub time_s: f64,
+    pub kind: InterventionKind,
+    pub position_m: [f32; 2],
+    pub placed_at_m: [f32; 2],
+}
+
+/// What one control period produced: the robot's telemetry sample, the motion-capture frames
+/// published during the period (oldest first; may be empty), and any interventions.
+#[derive(Clone, Debug)]
+pub struct StepOutput {
+    pub telemetry: Telemetry,
+    pub mocap: Vec<MocapPose>,
+    pub interventions: Vec<Intervention>,
+}
+
+/// Simulator truth, for tests and reports only.
+#[derive(Clone, Copy, Debug)]
+pub struct Truth {
+    pub time_s: f64,
+    pub position_m: [f32; 3],
+    pub quat_wxyz: [f32; 4],
+    /// Angle between the body's up axis and the world's, radians.
+    pub tilt_rad: f32,
+    /// Heading of the body's x axis in the ground plane, radians.
+    pub yaw_rad: f32,
+    pub joints_rad: [f32; NUM_SERVOS],
+}
+
+/// Counters a report or a health check wants.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct TwinStats {
+    pub physics_steps: u64,
+    pub control_steps: u64,
+    pub commands_applied: u64,
+    pub commands_rejected: u64,
+    pub mocap_frames_dropped: u64,
+    pub interventions: u64,
+}
+
+struct PendingCommand {
+    apply_at_s: f64,
+    seq: u64,
+    targets: [f32; NUM_SERVOS],
+}
+
+/// Independent random streams, so that switching one model on does not change another's draws.
+struct Streams {
+    command: ChaCha8Rng,
+    readback: ChaCha8Rng,
+    mocap: ChaCha8Rng,
+    imu: ChaCha8Rng,
+    range: ChaCha8Rng,
+}
+
+pub struct Twin {
+    config: TwinConfig,
+    model: RobotModel,
+    build: BuildParams,
+    world: World,
+    servos: [Servo; NUM_SERVOS],
+    /// Per-servo trim error (the horn's true offset from the nominal calibration), radians.
+    trim_error_rad: [f32; NUM_SERVOS],
+    command_latency_s: f64,
+    pending: VecDeque<PendingCommand>,
+    last_scheduled_s: f64,
+    last_cmd_seq: u64,
+    mocap: Mocap,
+    imu: Option<Imu>,
+    range: Option<RangeSensor>,
+    streams: Streams,
+    time_s: f64,
+    telemetry_seq: u64,
+    fallen_for_s: f64,
+    interventions: Vec<Intervention>,
+    stats: TwinStats,
+    stand_rad: [f32; NUM_SERVOS],
+    nominal_height_m: f32,
+}
+
+fn stream(seed: u64, id: u64) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(id);
+    rng
+}
+
+fn draw(rng: &mut impl Rng, [lo, hi]: [f32; 2]) -> f32 {
+    if hi > lo { rng.random_range(lo..=hi) } else { lo }
+}
+
+impl Twin {
+    /// Builds the twin the configuration describes (its robot, from the builtin or a file).
+    pub fn from_config(config: TwinConfig) -> Result<Self, SimError> {
+        let model = match config.robot_config_path() {
+            Some(path) => RobotModel::load(&path)?,
+            None => RobotModel::builtin(),
+        };
+        Self::new(config, model)
+    }
+
+    /// Builds a twin of `model` configured by `config`.
+    pub fn new(config: TwinConfig, model: RobotModel) -> Result<Self, SimError> {
+        config.validate()?;
+        let seed = config.seed;
+        let mut dr = stream(seed, 0);
+        let d = &config.domain_rand;
+        let on = d.enabled;
+        let spec = &model.config.servo;
+        let build = BuildParams {
+            ground_friction: if on { draw(&mut dr, d.ground_friction) } else { config.physics.ground_friction },
+            link_mass_scale: (0..model.num_links()).map(|_| if on { draw(&mut dr, d.link_mass_scale) } else { 1.0 }).collect(),
+            armature_kg_m2: spec.armature_kg_m2,
+            friction_nm: spec.friction_nm,
+        };
+        let servo_params: [ServoParams; NUM_SERVOS] = std::array::from_fn(|_| {
+            let speed = if on { draw(&mut dr, d.servo_speed_scale) } else { 1.0 };
+            let torque = if on { draw(&mut dr, d.servo_torque_scale) } else { 1.0 };
+            ServoParams {
+                speed_rad_s: spec.rated_speed_rad_s() * speed,
+                stall_torque_nm: spec.stall_torque_nm * torque,
+                deadband_rad: spec.deadband_rad,
+                command_resolution_rad: spec.command_resolution_rad,
+                readback_resolution_rad: spec.readback_resolution_rad,
+                readback_noise_rad: config.servo_link.readback_noise_rad,
+                gain_nm_per_rad: spec.position_gain_nm_per_rad,
+                damping_nm_s_per_rad: spec.damping_nm_s_per_rad,
+                idle_current_a: spec.idle_current_a,
+                stall_current_a: spec.stall_current_a,
+            }
+        });
+        let trim_error_rad: [f32; NUM_SERVOS] = std::array::from_fn(|_| if on { draw(&mut dr, d.servo_trim_rad) } else { 0.0 });
+        let command_latency_s = f64::from(if on { draw(&mut dr, d.servo_latency_s) } else { config.servo_link.latency_s });
+        let m = &config.mocap;
+        let mocap = Mocap::new(MocapParams {
+            period_s: 1.0 / f64::from(m.rate_hz),
+            latency_s: f64::from(if on { draw(&mut dr, d.mocap_latency_s) } else { m.latency_s }),
+            position_noise_m: m.position_noise_m,
+            orientation_noise_rad: m.orientation_noise_rad,
+            dropout_probability: m.dropout_probability,
+        });
+
+        let stand_rad: [f32; NUM_SERVOS] = std::array::from_fn(|i| model.config.joints[i].to_angle(0.0));
+        let placement = Placement {
+            x_m: config.platform.start_m[0],
+            y_m: config.platform.start_m[1],
+            yaw_rad: config.platform.start_yaw_rad,
+            joints_rad: std::array::from_fn(|i| stand_rad[i] + trim_error_rad[i]),
+        };
+        let world = model.build(&config.physics, &build, &placement)?;
+        let nominal_height_m = world.spawn_height_m;
+        let servos = std::array::from_fn(|i| Servo::new(servo_params[i].clone(), stand_rad[i]));
+        let imu = config.imu.enabled.then(|| Imu::new(config.imu.clone()));
+        let range = config.range.enabled.then(|| RangeSensor::new(config.range.clone(), &config.platform));
+        Ok(Self {
+            streams: Streams {
+                command: stream(seed, 1),
+                readback: stream(seed, 2),
+                mocap: stream(seed, 3),
+                imu: stream(seed, 4),
+                range: stream(seed, 5),
+            },
+            config,
+            model,
+            build,
+            world,
+            servos,
+            trim_error_rad,
+            command_latency_s,
+            pending: VecDeque::new(),
+            last_scheduled_s: 0.0,
+            last_cmd_seq: 0,
+            mocap,
+            imu,
+            range,
+            time_s: 0.0,
+            telemetry_seq: 0,
+            fallen_for_s: 0.0,
+            interventions: Vec::new(),
+            stats: TwinStats::default(),
+            stand_rad,
+            nominal_height_m,
+        })
+    }
+
+    pub fn config(&self) -> &TwinConfig {
+        &self.config
+    }
+
+    pub fn robot(&self) -> &RobotModel {
+        &self.model
+    }
+
+    /// Body height of the robot standing in its neutral pose with rigid servos, metres.
+    pub fn nominal_height_m(&self) -> f32 {
+        self.nominal_height_m
+    }
+
+    pub fn control_period_s(&self) -> f64 {
+        f64::from(self.config.physics.control_period_s)
+    }
+
+    pub fn stats(&self) -> TwinStats {
+        TwinStats { mocap_frames_dropped: self.mocap.dropped, interventions: self.interventions.len() as u64, ..self.stats.clone() }
+    }
+
+    pub fn interventions(&self) -> &[Intervention] {
+        &self.interventions
+    }
+
+    /// The robot receives a servo command now. It takes effect after the link latency and the
+    /// PWM frame's jitter. A command with a non-finite or out-of-range target is rejected whole,
+    /// counted, and never reaches a servo.
+    pub fn command(&mut self, cmd: &ServoCommand) -> Result<(), SimError> {
+        if let Some((i, u)) = cmd.targets.iter().enumerate().find(|(_, u)| !(u.is_finite() && u.abs() <= 1.0)) {
+            self.stats.commands_rejected += 1;
+            return Err(SimError::BadCommand(format!(
+                "target {i} ({}) is {u}; targets must be finite and within [-1, 1]",
+                self.model.config.joints[i].name
+            )));
+        }
+        let c = &self.config.servo_link;
+        let jitter = f64::from(c.jitter_s) * self.streams.command.random::<f64>();
+        // PWM frames go out in order: a command never overtakes the one before it.
+        let apply_at_s = (self.time_s + self.command_latency_s + jitter).max(self.last_scheduled_s);
+        self.last_scheduled_s = apply_at_s;
+        self.pending.push_back(PendingCommand { apply_at_s, seq: cmd.seq, targets: cmd.targets });
+        Ok(())
+    }
+
+    /// Advances one control period and returns what the robot and the mocap system published.
+    pub fn advance(&mut self) -> StepOutput {
+        let substeps = self.config.physics.substeps();
+        let dt = self.config.physics.dt_s();
+        let mut current_sum = [0.0f32; NUM_SERVOS];
+        for _ in 0..substeps {
+            self.apply_due_commands();
+            let states = self.world.joint_states();
+            for (i, servo) in self.servos.iter_mut().enumerate() {
+                let (setpoint, rate) = servo.advance(dt);
+                let p = &servo.params;
+                let trim = self.trim_error_rad[i];
+                self.world.drive(i, setpoint + trim, rate, p.gain_nm_per_rad, p.damping_nm_s_per_rad, p.stall_torque_nm);
+                let (q, qd) = states[i];
+                current_sum[i] += servo.current_a(servo.torque_nm(q - trim, qd));
+            }
+            self.world.step();
+            self.time_s += f64::from(dt);
+            self.stats.physics_steps += 1;
+            let pose = self.world.body_pose();
+            self.mocap.observe(self.time_s, &pose, &mut self.streams.mocap);
+        }
+        self.stats.control_steps += 1;
+        let interventions = self.supervise();
+
+        let pose = self.world.body_pose();
+        let states = self.world.joint_states();
+        let calib = &self.model.config.joints;
+        let positions = std::array::from_fn(|i| {
+            let servo_angle = self.servos[i].readback(states[i].0 - self.trim_error_rad[i], &mut self.streams.readback);
+            calib[i].to_normalized(servo_angle)
+        });
+        let imu = self.imu.as_ref().map(|imu| imu.read(self.time_s, &pose, self.world.body_angvel(), &mut self.streams.imu));
+        let range = self.range.as_ref().map(|r| r.read(&pose, &mut self.streams.range));
+        self.telemetry_seq += 1;
+        let telemetry = Telemetry {
+            seq: self.telemetry_seq,
+            t_us: (self.time_s * 1e6).round() as u64,
+            positions,
+            current_a: current_sum.map(|c| c / substeps as f32),
+            last_cmd_seq: self.last_cmd_seq,
+            imu,
+            range,
+        };
+        let mut mocap = Vec::new();
+        self.mocap.deliver(self.time_s, &mut mocap);
+        StepOutput { telemetry, mocap, interventions }
+    }
+
+    fn apply_due_commands(&mut self) {
+        while self.pending.front().is_some_and(|c| c.apply_at_s <= self.time_s + 1e-9) {
+            let Some(cmd) = self.pending.pop_front() else { break };
+            for (i, servo) in self.servos.iter_mut().enumerate() {
+                servo.set_target(self.model.config.joints[i].to_angle(cmd.targets[i]));
+            }
+            self.last_cmd_seq = cmd.seq;
+            self.stats.commands_applied += 1;
+        }
+    }
+
+    /// The person at the platform: puts the robot back when it has left the platform or fallen.
+    fn supervise(&mut self) -> Vec<Intervention> {
+        let truth = self.truth();
+        let [x, y, _] = truth.position_m;
+        let platform = &self.config.platform;
+        let kind = if !platform.contains(x, y) {
+            Some(InterventionKind::LeftPlatform)
+        } else {
+            if truth.tilt_rad > platform.fall_tilt_deg.to_radians() {
+                self.fallen_for_s += self.control_period_s();
+            } else {
+                self.fallen_for_s = 0.0;
+            }
+            (self.fallen_for_s >= f64::from(platform.fall_duration_s)).then_some(InterventionKind::Fell)
+        };
+        let Some(kind) = kind else { return Vec::new() };
+        let (hx, hy) = (platform.size_x_m / 2.0 - platform.reset_margin_m, platform.size_y_m / 2.0 - platform.reset_margin_m);
+        let [px, py] = match platform.reset {
+            ResetPlacement::Center => platform.start_m,
+            ResetPlacement::Inside => [x.clamp(-hx, hx), y.clamp(-hy, hy)],
+        };
+        let yaw = match platform.reset_yaw {
+            ResetYaw::Keep => truth.yaw_rad,
+            ResetYaw::FaceCenter => (-py).atan2(-px),
+        };
+        let placement = Placement {
+            x_m: px,
+            y_m: py,
+            yaw_rad: yaw,
+            joints_rad: std::array::from_fn(|i| self.stand_rad[i] + self.trim_error_rad[i]),
+        };
+        match self.model.build(&self.config.physics, &self.build, &placement) {
+            Ok(world) => self.world = world,
+            // The same model and parameters built at start-up; failing now is a bug, not input.
+            Err(e) => panic!("rebuilding the twin after an intervention failed: {e}"),
+        }
+        for (servo, q) in self.servos.iter_mut().zip(self.stand_rad) {
+            servo.rest_at(q);
+        }
+        self.fallen_for_s = 0.0;
+        let event = Intervention { time_s: self.time_s, kind, position_m: [x, y], placed_at_m: [px, py] };
+        self.interventions.push(event.clone());
+        vec![event]
+    }
+
+    /// Simulator truth, for tests and reports only: the learner never sees this.
+    pub fn truth(&self) -> Truth {
+        let pose: Pose = self.world.body_pose();
+        let up = pose.rotation * Vec3::Z;
+        let forward = pose.rotation * Vec3::X;
+        let states = self.world.joint_states();
+        Truth {
+            time_s: self.time_s,
+            position_m: pose.translation.to_array(),
+            quat_wxyz: quat_wxyz(pose.rotation),
+            tilt_rad: up.z.clamp(-1.0, 1.0).acos(),
+            yaw_rad: forward.y.atan2(forward.x),
+            joints_rad: states.map(|s| s.0),
+        }
+    }
+
+    /// The range sensor's noiseless distance, for tests.
+    pub fn true_range_m(&self) -> Option<f32> {
+        self.range.as_ref().and_then(|r| r.true_distance(&self.world.body_pose()))
+    }
+}

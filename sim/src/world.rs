@@ -1,0 +1,296 @@
+//! The rapier side of the twin: the robot loaded from its URDF as a reduced-coordinate
+//! multibody (steadier than impulse joints for a standing servo robot), on a flat ground.
+
+use std::path::{Path, PathBuf};
+
+use quaid_robot::{NUM_SERVOS, RobotConfig};
+use rapier3d::prelude::*;
+use rapier3d_urdf::{UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot, urdf_rs};
+
+use crate::{FrictionModelName, PhysicsConfig, SimError};
+
+/// A parsed, checked robot description, ready to be put into a world any number of times.
+#[derive(Clone, Debug)]
+pub struct RobotModel {
+    pub config: RobotConfig,
+    urdf: urdf_rs::Robot,
+    origin: String,
+    mesh_dir: PathBuf,
+}
+
+/// Where and how to put the robot down.
+#[derive(Clone, Debug)]
+pub struct Placement {
+    /// Body position (x, y) on the ground and heading (yaw about z), radians.
+    pub x_m: f32,
+    pub y_m: f32,
+    pub yaw_rad: f32,
+    /// Joint angles to assemble the robot in.
+    pub joints_rad: [f32; NUM_SERVOS],
+}
+
+/// Physical knobs of one build (after domain randomization).
+#[derive(Clone, Debug)]
+pub struct BuildParams {
+    pub ground_friction: f32,
+    /// Per URDF link (in URDF order), multiplies mass and inertia.
+    pub link_mass_scale: Vec<f32>,
+    pub armature_kg_m2: f32,
+    pub friction_nm: f32,
+}
+
+/// A world holding one robot.
+pub struct World {
+    pub physics: PhysicsWorld,
+    pub body: RigidBodyHandle,
+    joints: [MultibodyJointHandle; NUM_SERVOS],
+    /// Body height above the ground when assembled in the placement's pose with rigid joints.
+    pub spawn_height_m: f32,
+}
+
+/// Gap left under the lowest point of the robot when it is put down, metres.
+const DROP_CLEARANCE_M: f32 = 0.001;
+
+impl RobotModel {
+    /// Parses `urdf_text` and checks it against `config`; `origin` names the URDF in errors and
+    /// `mesh_dir` is where mesh files would be looked up.
+    pub fn new(config: RobotConfig, urdf_text: &str, origin: &str, mesh_dir: &Path) -> Result<Self, SimError> {
+        let (_, urdf) = UrdfRobot::from_str(urdf_text, UrdfLoaderOptions::default(), mesh_dir)
+            .map_err(|e| SimError::Urdf { origin: origin.to_string(), message: format!("{e:#}") })?;
+        let mismatch = |message: String| SimError::Mismatch { origin: origin.to_string(), message };
+        if !urdf.links.iter().any(|l| l.name == config.body_link) {
+            return Err(mismatch(format!(
+                "body link `{}` (robot configuration `body_link`) is not a link of the URDF; its links are: {}",
+                config.body_link,
+                urdf.links.iter().map(|l| l.name.as_str()).collect::<Vec<_>>().join(", ")
+            )));
+        }
+        for calib in &config.joints {
+            let Some(joint) = urdf.joints.iter().find(|j| j.name == calib.name) else {
+                return Err(mismatch(format!(
+                    "joint `{}` named in the robot configuration is not in the URDF; its joints are: {}",
+                    calib.name,
+                    urdf.joints.iter().map(|j| j.name.as_str()).collect::<Vec<_>>().join(", ")
+                )));
+            };
+            if !matches!(joint.joint_type, urdf_rs::JointType::Revolute) {
+                return Err(mismatch(format!("joint `{}` must be revolute to carry a servo", calib.name)));
+            }
+            let (lo, hi) = calib.angle_range();
+            let (lower, upper) = (joint.limit.lower as f32, joint.limit.upper as f32);
+            if lo < lower - 1e-4 || hi > upper + 1e-4 {
+                return Err(mismatch(format!(
+                    "joint `{}`: the calibrated travel [{lo:.3}, {hi:.3}] rad leaves the URDF limits [{lower:.3}, {upper:.3}] rad",
+                    calib.name
+                )));
+            }
+        }
+        Ok(Self { config, urdf, origin: origin.to_string(), mesh_dir: mesh_dir.to_path_buf() })
+    }
+
+    /// The shipped quadruped.
+    pub fn builtin() -> Self {
+        Self::new(RobotConfig::builtin(), quaid_robot::DEFAULT_URDF, "<builtin urdf>", Path::new("."))
+            .unwrap_or_else(|e| panic!("the embedded robot is invalid: {e}"))
+    }
+
+    /// Loads a robot configuration file and the URDF it names.
+    pub fn load(config_path: &Path) -> Result<Self, SimError> {
+        let config = RobotConfig::load(config_path)?;
+        let dir = config_path.parent().unwrap_or(Path::new("."));
+        let urdf_path = config.urdf_path(dir);
+        let text = std::fs::read_to_string(&urdf_path)
+            .map_err(|source| SimError::Io { what: "URDF", path: urdf_path.clone(), source })?;
+        let mesh_dir = urdf_path.parent().unwrap_or(Path::new(".")).to_path_buf();
+        Self::new(config, &text, &urdf_path.display().to_string(), &mesh_dir)
+    }
+
+    pub fn num_links(&self) -> usize {
+        self.urdf.links.len()
+    }
+
+    /// Total mass of the robot as described, kg.
+    pub fn mass_kg(&self) -> f32 {
+        self.urdf.links.iter().map(|l| l.inertial.mass.value as f32).sum()
+    }
+
+    /// The URDF limits of each servo's joint, in command order.
+    pub fn joint_limits(&self) -> [(f32, f32); NUM_SERVOS] {
+        std::array::from_fn(|i| {
+            let name = &self.config.joints[i].name;
+            let j = self.urdf.joints.iter().find(|j| &j.name == name).expect("checked in new");
+            (j.limit.lower as f32, j.limit.upper as f32)
+        })
+    }
+
+    /// Builds a fresh world with the robot put down at `placement`.
+    pub fn build(&self, physics: &PhysicsConfig, params: &BuildParams, placement: &Placement) -> Result<World, SimError> {
+        // Measure the assembled robot's lowest point with the body at the origin, then put it
+        // down so that point sits just above the ground.
+        let probe = self.assemble(physics, params, placement, 0.0)?;
+        let lowest = lowest_point(&probe.physics);
+        let height = DROP_CLEARANCE_M - lowest;
+        let mut world = self.assemble(physics, params, placement, height)?;
+        world.spawn_height_m = height - DROP_CLEARANCE_M;
+        Ok(world)
+    }
+
+    fn assemble(&self, physics: &PhysicsConfig, params: &BuildParams, placement: &Placement, z: f32) -> Result<World, SimError> {
+        let mut urdf = self.urdf.clone();
+        for (link, scale) in urdf.links.iter_mut().zip(&params.link_mass_scale) {
+            let s = f64::from(*scale);
+            link.inertial.mass.value *= s;
+            let i = &mut link.inertial.inertia;
+            for v in [&mut i.ixx, &mut i.ixy, &mut i.ixz, &mut i.iyy, &mut i.iyz, &mut i.izz] {
+                *v *= s;
+            }
+        }
+        let options = UrdfLoaderOptions {
+            // Mass and inertia come from the URDF's <inertial>, not from collider densities.
+            // Robot parts touch the ground only: no pair tests between the robot's own links.
+            collider_blueprint: ColliderBuilder::default()
+                .density(0.0)
+                .friction(params.ground_friction)
+                .collision_groups(InteractionGroups::new(Group::GROUP_1, Group::GROUP_2, InteractionTestMode::And)),
+            rigid_body_blueprint: RigidBodyBuilder::dynamic().can_sleep(false),
+            ..Default::default()
+        };
+        let mut robot = UrdfRobot::from_robot(&urdf, options, &self.mesh_dir);
+        robot.append_transform(&Pose::new(
+            Vec3::new(placement.x_m, placement.y_m, z),
+            Vec3::new(0.0, 0.0, placement.yaw_rad),
+        ));
+        let joint_names: Vec<String> = robot.joints.iter().map(|j| urdf.joints[j.urdf_joint_index].name.clone()).collect();
+        let body_index = robot
+            .links
+            .iter()
+            .position(|l| urdf.links[l.urdf_link_index].name == self.config.body_link)
+            .ok_or_else(|| SimError::Mismatch {
+                origin: self.origin.clone(),
+                message: format!("body link `{}` was dropped by the loader", self.config.body_link),
+            })?;
+
+        let mut w = PhysicsWorld::new();
+        w.gravity = Vec3::new(0.0, 0.0, -9.81);
+        w.integration_parameters.dt = physics.dt_s();
+        w.integration_parameters.num_solver_iterations = physics.solver_iterations;
+        w.integration_parameters.contact_recycling = physics.contact_recycling;
+        w.integration_parameters.friction_model = match physics.friction_model {
+            FrictionModelName::Simplified => FrictionModel::Simplified,
+            FrictionModelName::Coulomb => FrictionModel::Coulomb,
+        };
+        // Standing robots creep without this: rapier by default leaves friction out of the
+        // biased (penetration-correcting) pass of each substep, and that pass pushes the
+        // articulated feet sideways unopposed, a fraction of a millimetre per second.
+        w.integration_parameters.friction_in_bias_pass = physics.friction_in_bias_pass;
+        let ground = w.insert_body(RigidBodyBuilder::fixed().translation(Vec3::new(0.0, 0.0, -0.5)));
+        w.insert_collider(
+            ColliderBuilder::cuboid(500.0, 500.0, 0.5)
+                .friction(params.ground_friction)
+                .collision_groups(InteractionGroups::new(Group::GROUP_2, Group::GROUP_1, InteractionTestMode::And)),
+            Some(ground),
+        );
+
+        let handles = robot.insert_using_multibody_joints(
+            &mut w.bodies,
+            &mut w.colliders,
+            &mut w.multibody_joints,
+            UrdfMultibodyOptions::DISABLE_SELF_CONTACTS,
+        );
+        let body = handles.links[body_index].body;
+        let mut joints = [MultibodyJointHandle::invalid(); NUM_SERVOS];
+        for (slot, calib) in joints.iter_mut().zip(&self.config.joints) {
+            let k = joint_names.iter().position(|n| n == &calib.name).ok_or_else(|| SimError::Mismatch {
+                origin: self.origin.clone(),
+                message: format!("joint `{}` was dropped by the loader", calib.name),
+            })?;
+            *slot = handles.joints[k].joint.ok_or_else(|| SimError::Mismatch {
+                origin: self.origin.clone(),
+                message: format!("joint `{}` could not be inserted as a multibody joint", calib.name),
+            })?;
+        }
+
+        let mut world = World { physics: w, body, joints, spawn_height_m: z };
+        world.configure_servos(params, &placement.joints_rad);
+        Ok(world)
+    }
+}
+
+impl World {
+    /// Sets the joint coordinates, armature, dry friction and an initial motor holding each angle.
+    fn configure_servos(&mut self, params: &BuildParams, q: &[f32; NUM_SERVOS]) {
+        let dofs: Vec<usize> = self.joints.iter().map(|h| self.dof_index(*h)).collect();
+        let w = &mut self.physics;
+        let (mb, _) = w.multibody_joints.get_mut(self.joints[0]).expect("robot multibody exists");
+        let mut displacement = vec![0.0; mb.ndofs()];
+        for (dof, q) in dofs.iter().zip(q) {
+            displacement[*dof] = *q;
+            mb.armature_mut()[*dof] = params.armature_kg_m2;
+            mb.frictions_mut()[*dof] = params.friction_nm;
+        }
+        mb.apply_displacements(&displacement);
+        mb.forward_kinematics(&w.bodies, true);
+        mb.update_rigid_bodies(&mut w.bodies, false);
+        for (h, q) in self.joints.into_iter().zip(q) {
+            self.set_motor(h, *q, 0.0, 0.0, 0.0, 0.0);
+        }
+    }
+
+    fn dof_index(&self, h: MultibodyJointHandle) -> usize {
+        let (mb, link_id) = self.physics.multibody_joints.get(h).expect("robot joint exists");
+        mb.link(link_id).expect("link exists").assembly_id()
+    }
+
+    fn set_motor(&mut self, h: MultibodyJointHandle, pos: f32, vel: f32, k: f32, d: f32, max_torque: f32) {
+        if let Some((mb, link_id)) = self.physics.multibody_joints.get_mut(h) {
+            if let Some(link) = mb.link_mut(link_id) {
+                let data = &mut link.joint.data;
+                data.set_motor_model(JointAxis::AngX, MotorModel::ForceBased);
+                data.set_motor(JointAxis::AngX, pos, vel, k, d);
+                data.set_motor_max_force(JointAxis::AngX, max_torque);
+            }
+        }
+    }
+
+    /// Drives servo `i` towards `pos` (moving at `vel`) with gains `k`, `d`, bounded by `max_torque`.
+    pub fn drive(&mut self, i: usize, pos: f32, vel: f32, k: f32, d: f32, max_torque: f32) {
+        self.set_motor(self.joints[i], pos, vel, k, d, max_torque);
+    }
+
+    /// Joint angle and rate of each servo.
+    pub fn joint_states(&self) -> [(f32, f32); NUM_SERVOS] {
+        std::array::from_fn(|i| {
+            let (mb, link_id) = self.physics.multibody_joints.get(self.joints[i]).expect("robot joint exists");
+            let link = mb.link(link_id).expect("link exists");
+            // A revolute joint's one free coordinate is its first angular one (index 3 of 6).
+            (link.joint().coords()[3], mb.joint_velocity(link)[0])
+        })
+    }
+
+    /// True body pose: position and rotation.
+    pub fn body_pose(&self) -> Pose {
+        *self.physics.bodies[self.body].position()
+    }
+
+    pub fn body_angvel(&self) -> Vec3 {
+        self.physics.bodies[self.body].angvel()
+    }
+
+    pub fn step(&mut self) {
+        self.physics.step();
+    }
+}
+
+fn lowest_point(w: &PhysicsWorld) -> f32 {
+    let mut lowest = f32::INFINITY;
+    for (_, collider) in w.colliders.iter() {
+        let Some(parent) = collider.parent() else { continue };
+        let body = &w.bodies[parent];
+        if !body.is_dynamic() {
+            continue;
+        }
+        let pose = *body.position() * *collider.position_wrt_parent().unwrap_or(&Pose::IDENTITY);
+        lowest = lowest.min(collider.shape().compute_aabb(&pose).mins.z);
+    }
+    lowest
+}
