@@ -13,7 +13,7 @@
      - shank: 85 mm knee-to-foot centre; printed link + rubber foot = 25 g, centre of mass 50 mm
        below the knee; inertia of an 8 mm-radius cylinder.
      - total 0.85 + 4 x (0.055 + 0.025) = 1.17 kg (the issue asks for 1-1.5 kg).
-     - limits: the mechanical stops of the printed links (hip +-1.6 rad, knee -2.6..0.3 rad);
+     - limits: the mechanical stops of the printed links (hip +-1.6 rad, knee -0.3..2.6 rad: the knees bend forwards);
        effort = D85MG stall torque at 6.0 V (0.343 N m), velocity = its rated speed at 6.0 V
        (60 deg / 0.14 s = 7.48 rad/s). rapier3d-urdf ignores effort and velocity: the twin sets
        its servo model from the robot configuration; they are here for other tools.
@@ -42,7 +42,7 @@
   </joint>
   <joint name="fl_knee" type="revolute">
     <parent link="fl_thigh"/><child link="fl_shank"/><origin xyz="0 0 -0.075"/><axis xyz="0 1 0"/>
-    <limit lower="-2.6" upper="0.3" effort="0.343" velocity="7.48"/>
+    <limit lower="-0.3" upper="2.6" effort="0.343" velocity="7.48"/>
   </joint>
   <link name="fr_thigh">
     <inertial><origin xyz="0 0 -0.045"/><mass value="0.055"/>
@@ -61,7 +61,7 @@
   </joint>
   <joint name="fr_knee" type="revolute">
     <parent link="fr_thigh"/><child link="fr_shank"/><origin xyz="0 0 -0.075"/><axis xyz="0 1 0"/>
-    <limit lower="-2.6" upper="0.3" effort="0.343" velocity="7.48"/>
+    <limit lower="-0.3" upper="2.6" effort="0.343" velocity="7.48"/>
   </joint>
   <link name="rl_thigh">
     <inertial><origin xyz="0 0 -0.045"/><mass value="0.055"/>
@@ -80,7 +80,7 @@
   </joint>
   <joint name="rl_knee" type="revolute">
     <parent link="rl_thigh"/><child link="rl_shank"/><origin xyz="0 0 -0.075"/><axis xyz="0 1 0"/>
-    <limit lower="-2.6" upper="0.3" effort="0.343" velocity="7.48"/>
+    <limit lower="-0.3" upper="2.6" effort="0.343" velocity="7.48"/>
   </joint>
   <link name="rr_thigh">
     <inertial><origin xyz="0 0 -0.045"/><mass value="0.055"/>
@@ -99,6 +99,6 @@
   </joint>
   <joint name="rr_knee" type="revolute">
     <parent link="rr_thigh"/><child link="rr_shank"/><origin xyz="0 0 -0.075"/><axis xyz="0 1 0"/>
-    <limit lower="-2.6" upper="0.3" effort="0.343" velocity="7.48"/>
+    <limit lower="-0.3" upper="2.6" effort="0.343" velocity="7.48"/>
   </joint>
 </robot>

@@ -111,7 +111,7 @@ pub struct RangeConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ResetPlacement {
-    /// Carry the robot back to the start position.
+    /// Carry the robot back to the middle of the platform.
     Center,
     /// Put it back a margin inside the edge it crossed.
     Inside,
@@ -137,6 +137,9 @@ pub struct PlatformConfig {
     pub reset_margin_m: f32,
     pub fall_tilt_deg: f32,
     pub fall_duration_s: f32,
+    /// Hold the body fixed this high above the platform, legs free: a servo bench test.
+    /// 0 = off (the robot stands on the platform).
+    pub body_fixed_at_m: f32,
 }
 
 impl PlatformConfig {
@@ -164,6 +167,7 @@ pub struct GaitConfig {
     pub frequency_hz: f32,
     pub hip_amplitude_rad: f32,
     pub knee_lift_rad: f32,
+    pub hip_lift_ratio: f32,
     pub ramp_s: f32,
 }
 
@@ -247,6 +251,7 @@ impl TwinConfig {
         check("platform.reset_margin_m", pl.reset_margin_m, 0.0, pl.size_x_m.min(pl.size_y_m) / 2.0)?;
         check("platform.fall_tilt_deg", pl.fall_tilt_deg, 1.0, 180.0)?;
         check("platform.fall_duration_s", pl.fall_duration_s, 0.0, 60.0)?;
+        check("platform.body_fixed_at_m", pl.body_fixed_at_m, 0.0, 10.0)?;
         if !pl.contains(pl.start_m[0], pl.start_m[1]) {
             return Err(SimError::OutOfRange {
                 field: "platform.start_m".into(),
@@ -280,6 +285,7 @@ impl TwinConfig {
         check("gait.hip_amplitude_rad", g.hip_amplitude_rad, -3.0, 3.0)?;
         check("gait.knee_lift_rad", g.knee_lift_rad, 0.0, 3.0)?;
         check("gait.ramp_s", g.ramp_s, 0.0, 3600.0)?;
+        check("gait.hip_lift_ratio", g.hip_lift_ratio, -3.0, 3.0)?;
         Ok(())
     }
 

@@ -26,12 +26,19 @@ impl Script {
             // Diagonal pairs move together: fl with rr, fr with rl.
             let phase = if leg == 0 || leg == 3 { 0.0 } else { std::f64::consts::PI };
             let ph = 2.0 * std::f64::consts::PI * f64::from(g.frequency_hz) * t + phase;
-            // Stance while the hip angle grows (the foot sweeps backwards, the body forwards);
-            // swing on the way back, with the knee bent further to lift the foot. Half the knee
-            // bend is added at the hip so that the lift does not also move the foot fore-aft.
+            // Two half-cycles: in one the knee bends further to lift the foot (the swing), and
+            // `hip_lift_ratio` of that bend is taken at the hip (0.5 lifts the foot about
+            // straight up); the hip sweeps by ±hip_amplitude_rad over the cycle.
             let lift = g.knee_lift_rad * (-ph.cos()).max(0.0) as f32;
+            // Which way the knee bends (its neutral angle's sign): the same program then walks
+            // forwards on a robot with knees bent forwards or backwards.
+            let bend = joints[2 * leg + 1].to_angle(0.0).signum();
             let neutral = joints[i].to_angle(0.0);
-            let q = if is_knee { neutral - lift } else { neutral + g.hip_amplitude_rad * ph.sin() as f32 + 0.5 * lift };
+            let q = if is_knee {
+                neutral + bend * lift
+            } else {
+                neutral - bend * (g.hip_amplitude_rad * ph.sin() as f32 + g.hip_lift_ratio * lift)
+            };
             joints[i].to_normalized(q).clamp(-1.0, 1.0)
         })
     }

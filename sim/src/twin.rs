@@ -142,6 +142,7 @@ impl Twin {
             link_mass_scale: (0..model.num_links()).map(|_| if on { draw(&mut dr, d.link_mass_scale) } else { 1.0 }).collect(),
             armature_kg_m2: spec.armature_kg_m2,
             friction_nm: spec.friction_nm,
+            body_fixed_at_m: config.platform.body_fixed_at_m,
         };
         let servo_params: [ServoParams; NUM_SERVOS] = std::array::from_fn(|_| {
             let speed = if on { draw(&mut dr, d.servo_speed_scale) } else { 1.0 };
@@ -336,7 +337,7 @@ impl Twin {
         let Some(kind) = kind else { return Vec::new() };
         let (hx, hy) = (platform.size_x_m / 2.0 - platform.reset_margin_m, platform.size_y_m / 2.0 - platform.reset_margin_m);
         let [px, py] = match platform.reset {
-            ResetPlacement::Center => platform.start_m,
+            ResetPlacement::Center => [0.0, 0.0],
             ResetPlacement::Inside => [x.clamp(-hx, hx), y.clamp(-hy, hy)],
         };
         let yaw = match platform.reset_yaw {

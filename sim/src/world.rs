@@ -37,6 +37,8 @@ pub struct BuildParams {
     pub link_mass_scale: Vec<f32>,
     pub armature_kg_m2: f32,
     pub friction_nm: f32,
+    /// Clamp the body at this height instead of standing it on the ground (0 = off).
+    pub body_fixed_at_m: f32,
 }
 
 /// A world holding one robot.
@@ -129,9 +131,10 @@ impl RobotModel {
         // down so that point sits just above the ground.
         let probe = self.assemble(physics, params, placement, 0.0)?;
         let lowest = lowest_point(&probe.physics);
-        let height = DROP_CLEARANCE_M - lowest;
-        let mut world = self.assemble(physics, params, placement, height)?;
-        world.spawn_height_m = height - DROP_CLEARANCE_M;
+        let standing = -lowest;
+        let z = if params.body_fixed_at_m > 0.0 { params.body_fixed_at_m } else { standing + DROP_CLEARANCE_M };
+        let mut world = self.assemble(physics, params, placement, z)?;
+        world.spawn_height_m = standing;
         Ok(world)
     }
 
@@ -153,6 +156,7 @@ impl RobotModel {
                 .friction(params.ground_friction)
                 .collision_groups(InteractionGroups::new(Group::GROUP_1, Group::GROUP_2, InteractionTestMode::And)),
             rigid_body_blueprint: RigidBodyBuilder::dynamic().can_sleep(false),
+            make_roots_fixed: params.body_fixed_at_m > 0.0,
             ..Default::default()
         };
         let mut robot = UrdfRobot::from_robot(&urdf, options, &self.mesh_dir);
@@ -223,6 +227,11 @@ impl World {
         let w = &mut self.physics;
         let (mb, _) = w.multibody_joints.get_mut(self.joints[0]).expect("robot multibody exists");
         let mut displacement = vec![0.0; mb.ndofs()];
+        // rapier gives every angular DoF a default viscous damping of 0.1 N·m·s/rad, the free
+        // body's included. At a servo's rated 7.5 rad/s that is 0.75 N·m, twice the D85MG's
+        // stall torque: the servo would crawl at less than half its speed. The servo's own
+        // damping is in its position loop; nothing else damps a joint or the body in the air.
+        mb.damping_mut().fill(0.0);
         for (dof, q) in dofs.iter().zip(q) {
             displacement[*dof] = *q;
             mb.armature_mut()[*dof] = params.armature_kg_m2;

@@ -1,0 +1,395 @@
+//! The digital twin's behaviour, end to end through its in-process API.
+
+use quaid_robot::{DEFAULT_ROBOT_CONFIG, DEFAULT_URDF, RobotConfig};
+use quaid_sim::report::run_script;
+use quaid_sim::scripted::Script;
+use quaid_sim::{InterventionKind, RobotModel, SimError, Twin};
+use quaid_tests::{mean_std, step, twin_config};
+
+#[test]
+fn stands_for_ten_seconds_at_nominal_height_without_drift() {
+    let mut twin = Twin::from_config(twin_config("")).unwrap();
+    let start = twin.truth().position_m;
+    let nominal = twin.nominal_height_m();
+    let summary = run_script(&mut twin, &Script::Stand, 10.0, |t| {
+        assert!((t.position_m[2] - nominal).abs() < 0.01, "height {} vs nominal {nominal} at {} s", t.position_m[2], t.time_s);
+    });
+    let end = twin.truth().position_m;
+    let drift = (end[0] - start[0]).hypot(end[1] - start[1]);
+    assert!(drift < 0.01, "drifted {drift} m");
+    assert!(summary.max_tilt_deg < 2.0, "tilted {}°", summary.max_tilt_deg);
+    assert_eq!(summary.interventions, 0);
+    // Nominal height is the rigid-servo geometry: the shipped robot's is about 0.144 m.
+    assert!((0.13..0.16).contains(&nominal), "{nominal}");
+}
+
+/// A config with the body clamped in the air and one physics step per control period, so that
+/// the servo's motion is sampled every 5 ms; no link latency, so a command acts at once.
+const BENCH: &str = "
+[physics]
+physics_hz = 200.0
+control_period_s = 0.005
+[servo_link]
+latency_s = 0.0
+jitter_s = 0.0
+[platform]
+body_fixed_at_m = 0.5
+";
+
+#[test]
+fn sixty_degree_step_takes_the_rated_time_unloaded() {
+    let mut twin = Twin::from_config(twin_config(BENCH)).unwrap();
+    let calib = twin.robot().config.joints[0].clone(); // fl hip
+    let rated_s = twin.robot().config.servo.rated_speed_s_per_60deg as f64;
+    let half = 30f32.to_radians();
+    let (from, to) = (calib.to_angle(0.0) - half, calib.to_angle(0.0) + half);
+    let u_from = calib.to_normalized(from);
+    let u_to = calib.to_normalized(to);
+    let mut targets = [0.0f32; 8];
+    targets[0] = u_from;
+    for k in 0..200 {
+        step(&mut twin, k + 1, targets);
+    }
+    assert!((twin.truth().joints_rad[0] - from).abs() < 2f32.to_radians());
+    targets[0] = u_to;
+    let t0 = twin.truth().time_s;
+    let mut reached = None;
+    for k in 0..200 {
+        step(&mut twin, 1000 + k, targets);
+
+        // "Reached": within 1° of the target (the dead band and readback are far finer).
+        if reached.is_none() && (twin.truth().joints_rad[0] - to).abs() < 1f32.to_radians() {
+            reached = Some(twin.truth().time_s - t0);
+        }
+    }
+    let reached = reached.expect("the servo never reached its target");
+    assert!((reached / rated_s - 1.0).abs() <= 0.10, "60° step took {reached:.3} s, rated {rated_s} s");
+}
+
+#[test]
+fn torque_limit_holds_under_load() {
+    // The shipped leg with a 1 kg shank (a heavy payload at the foot): gravity alone needs
+    // more than the stall torque at the commanded pose, so the servos must give way.
+    let heavy_urdf = DEFAULT_URDF.replace(r#"<mass value="0.025"/>"#, r#"<mass value="1.0"/>"#);
+    let config = RobotConfig::builtin();
+    let spec = config.servo.clone();
+    let model = RobotModel::new(config, &heavy_urdf, "<heavy>", std::path::Path::new(".")).unwrap();
+    let mut twin = Twin::new(twin_config(BENCH), model).unwrap();
+    // fl hip at neutral (-0.6 rad), fl knee at u = +1 (shank swung out towards horizontal).
+    let mut targets = [0.0f32; 8];
+    targets[1] = 1.0;
+    for k in 0..600 {
+        step(&mut twin, k + 1, targets);
+    }
+    let q = twin.truth().joints_rad;
+    let (hip, knee) = (q[0], q[1]);
+    // Static torques gravity puts on each joint (planar 2-link; masses and centres from the URDF).
+    let g = 9.81;
+    let (m_thigh, c_thigh, l_thigh, m_shank, c_shank) = (0.055, 0.045, 0.075, 1.0, 0.05);
+    let tau_knee = m_shank * g * c_shank * (hip + knee).sin();
+    let tau_hip = g * (m_thigh * c_thigh * hip.sin() + m_shank * (l_thigh * hip.sin() + c_shank * (hip + knee).sin()));
+    let limit = spec.stall_torque_nm + spec.friction_nm;
+    // 3 % allowance for the dynamics not quite at rest and the solver's tolerance.
+    for (name, tau) in [("hip", tau_hip), ("knee", tau_knee)] {
+        assert!(tau.abs() <= limit * 1.03, "{name} holds {tau:.3} N·m, above the stall torque {limit}");
+    }
+    let commanded_knee = twin.robot().config.joints[1].to_angle(1.0);
+    assert!(
+        tau_knee.abs().max(tau_hip.abs()) >= (spec.stall_torque_nm - spec.friction_nm) * 0.97,
+        "no joint is at its torque limit (hip {tau_hip:.3}, knee {tau_knee:.3}): the load test did not load"
+    );
+    assert!((knee - commanded_knee).abs() > 0.1, "the knee held its target under an impossible load");
+    // And the light, shipped leg holds the same pose.
+    let mut light = Twin::from_config(twin_config(BENCH)).unwrap();
+    for k in 0..600 {
+        step(&mut light, k + 1, targets);
+    }
+    assert!((light.truth().joints_rad[1] - commanded_knee).abs() < 0.03);
+}
+
+#[test]
+fn mocap_noise_latency_rate_and_dropouts_match_configuration() {
+    let cfg = "
+[physics]
+physics_hz = 200.0
+control_period_s = 0.005
+[mocap]
+rate_hz = 100.0
+latency_s = 0.02
+position_noise_m = 0.002
+orientation_noise_rad = 0.01
+dropout_probability = 0.2
+[platform]
+body_fixed_at_m = 0.5
+";
+    let mut twin = Twin::from_config(twin_config(cfg)).unwrap();
+    let truth = twin.truth();
+    let (mut frames, mut last_seq, mut gaps) = (Vec::new(), 0u64, 0u64);
+    let steps = 40_000; // 200 s
+    for k in 0..steps {
+        let out = step(&mut twin, k + 1, [0.0; 8]);
+        let now_us = (twin.truth().time_s * 1e6).round() as i64;
+        for f in &out.mocap {
+            // Latency: a frame is published `latency` after its exposure, never earlier, and
+            // no later than one physics step after (the twin's time resolution).
+            let age_us = now_us - f.t_us as i64;
+            assert!((20_000..=25_000).contains(&age_us), "frame {} aged {age_us} µs at delivery", f.seq);
+            gaps += f.seq - last_seq - 1;
+            last_seq = f.seq;
+            frames.push(*f);
+        }
+    }
+    // Rate: frame numbers advance at rate_hz of mocap clock.
+    let span_s = (frames.last().unwrap().t_us - frames[0].t_us) as f64 / 1e6;
+    let rate = (frames.last().unwrap().seq - frames[0].seq) as f64 / span_s;
+    assert!((rate / 100.0 - 1.0).abs() < 0.01, "rate {rate}");
+    // Dropouts: 20 000 frames at p = 0.2 gives a standard error of 0.0028; allow 0.01.
+    let dropped = gaps as f64 / last_seq as f64;
+    assert!((dropped - 0.2).abs() < 0.01, "dropped {dropped}");
+    // Noise: the body is clamped, so truth is constant. 16 000 samples: the standard error of a
+    // standard deviation is 0.6 %; allow 5 %.
+    for axis in 0..3 {
+        let err: Vec<f64> = frames.iter().map(|f| f64::from(f.position_m[axis] - truth.position_m[axis])).collect();
+        let (mean, std) = mean_std(&err);
+        assert!(mean.abs() < 1e-4, "axis {axis} biased by {mean}");
+        assert!((std / 0.002 - 1.0).abs() < 0.05, "axis {axis} noise {std}");
+    }
+    // Orientation noise: the angle of q_truth⁻¹ q_measured is the norm of a 3-D N(0, σ²) vector,
+    // whose RMS is σ√3.
+    let [w0, x0, y0, z0] = truth.quat_wxyz;
+    let angles: Vec<f64> = frames
+        .iter()
+        .map(|f| {
+            let [w, x, y, z] = f.quat_wxyz;
+            let dot = (w0 * w + x0 * x + y0 * y + z0 * z).abs().min(1.0);
+            2.0 * f64::from(dot).acos()
+        })
+        .collect();
+    let rms = (angles.iter().map(|a| a * a).sum::<f64>() / angles.len() as f64).sqrt();
+    assert!((rms / (0.01 * 3f64.sqrt()) - 1.0).abs() < 0.05, "orientation rms {rms}");
+}
+
+#[test]
+fn command_latency_and_jitter_match_configuration() {
+    let cfg = "
+[physics]
+physics_hz = 200.0
+control_period_s = 0.005
+[servo_link]
+latency_s = 0.02
+jitter_s = 0.02
+readback_noise_rad = 0.004
+[platform]
+body_fixed_at_m = 0.5
+";
+    let mut twin = Twin::from_config(twin_config(cfg)).unwrap();
+    // One command every 100 ms; measure how long until telemetry reports it applied.
+    let (mut delays, mut readback_err) = (Vec::new(), Vec::new());
+    let mut seq = 0;
+    for _ in 0..2000 {
+        seq += 1;
+        let sent = twin.truth().time_s;
+        let mut out = step(&mut twin, seq, [0.0; 8]);
+        let mut steps = 1;
+        while out.telemetry.last_cmd_seq != seq {
+            out = twin.advance();
+            steps += 1;
+            assert!(steps < 100, "command {seq} never applied");
+        }
+        // The command is applied at the start of the physics step that reports it: subtract
+        // that step (the telemetry's resolution).
+        delays.push(twin.truth().time_s - sent - 0.005);
+        let truth = twin.truth().joints_rad;
+        for _ in steps..20 {
+            out = twin.advance();
+        }
+        let calib = &twin.robot().config.joints;
+        let t2 = twin.truth().joints_rad;
+        let _ = truth;
+        for i in 0..8 {
+            readback_err.push(f64::from(calib[i].to_angle(out.telemetry.positions[i]) - t2[i]));
+        }
+    }
+    let (mean, _) = mean_std(&delays);
+    let max = delays.iter().cloned().fold(0.0, f64::max);
+    let min = delays.iter().cloned().fold(1.0, f64::min);
+    // Delay = latency + U(0, jitter), seen at 5 ms resolution: mean 30 ms ± 2.5 ms (quantization),
+    // and never below the latency or above latency + jitter + one step.
+    assert!((mean - 0.030).abs() < 0.0025, "mean delay {mean}");
+    assert!(min >= 0.020 - 0.0051 && max <= 0.040 + 0.0051, "delays in [{min}, {max}]");
+    // Readback: N(0, 0.004²) plus quantization to 0.0017 rad (variance step²/12). 16 000 samples;
+    // allow 5 % on the standard deviation.
+    let (bias, std) = mean_std(&readback_err);
+    let expected = (0.004f64.powi(2) + 0.0017f64.powi(2) / 12.0).sqrt();
+    assert!(bias.abs() < 3e-4, "readback biased {bias}");
+    assert!((std / expected - 1.0).abs() < 0.05, "readback noise {std} vs {expected}");
+}
+
+#[test]
+fn imu_yaw_drifts_at_its_configured_rate_and_range_sees_the_wall() {
+    let cfg = "
+[imu]
+enabled = true
+yaw_drift_rad_s = 0.01
+orientation_noise_rad = 0.0
+[range]
+enabled = true
+noise_m = 0.01
+";
+    let mut twin = Twin::from_config(twin_config(cfg)).unwrap();
+    let (mut ranges, mut last) = (Vec::new(), None);
+    for k in 0..400 {
+        let out = step(&mut twin, k + 1, [0.0; 8]);
+        ranges.push(f64::from(out.telemetry.range.unwrap().distance_m.unwrap()));
+        last = out.telemetry.imu;
+    }
+    // After 20 s standing still, the IMU's yaw has drifted 0.2 rad while the true yaw has not.
+    let [w, x, y, z] = last.unwrap().quat_wxyz;
+    let imu_yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+    let drift = imu_yaw - twin.truth().yaw_rad;
+    assert!((drift - 0.2).abs() < 0.005, "yaw drift {drift}");
+    // Range: the robot stands at the centre facing +x; the wall is 1.75 m away, the sensor is
+    // mounted 0.10 m ahead of the body centre. It is noisy around the true distance.
+    let truth = f64::from(twin.true_range_m().unwrap());
+    assert!((truth - 1.65).abs() < 0.01, "true range {truth}");
+    let (mean, std) = mean_std(&ranges);
+    assert!((mean - truth).abs() < 0.003, "mean range {mean}");
+    assert!((std / 0.01 - 1.0).abs() < 0.15, "range noise {std}"); // 400 samples: SE 3.5 %
+}
+
+#[test]
+fn leaving_the_platform_triggers_exactly_one_intervention() {
+    // Put the robot down 6 cm from the +x edge, facing it, and trot.
+    let mut twin = Twin::from_config(twin_config("[platform]\nstart_m = [1.69, 0.0]")).unwrap();
+    let cfg = twin.config().clone();
+    let mut events = Vec::new();
+    let joints = twin.robot().config.joints.clone();
+    let script = Script::Trot(cfg.gait.clone());
+    for k in 0..1200 {
+        let t = twin.truth().time_s;
+        let out = step(&mut twin, k + 1, script.targets(t, &joints));
+        events.extend(out.interventions);
+    }
+    assert_eq!(events.len(), 1, "{events:?}");
+    let e = &events[0];
+    assert_eq!(e.kind, InterventionKind::LeftPlatform);
+    assert!(e.position_m[0] > 1.75 && e.position_m[0] < 1.80, "left at {:?}", e.position_m);
+    assert!(e.time_s > 0.5 && e.time_s < 60.0);
+    assert_eq!(e.placed_at_m, [0.0, 0.0]); // reset = "center" puts it back in the middle
+    assert_eq!(twin.interventions(), &events[..]);
+    assert_eq!(twin.stats().interventions, 1);
+}
+
+#[test]
+fn scripted_trot_moves_the_robot_forward() {
+    let mut trot = Twin::from_config(twin_config("")).unwrap();
+    let gait = trot.config().gait.clone();
+    let walked = run_script(&mut trot, &Script::Trot(gait), 60.0, |_| {});
+    // The open-loop trot is slow and crude (0.15-0.25 m/min over seeds 0-3), but it must move
+    // forwards, an order of magnitude beyond the standing robot's settling.
+    assert!(walked.forward_m > 0.1, "trot moved {} m", walked.forward_m);
+    assert_eq!(walked.interventions, 0);
+    let mut stand = Twin::from_config(twin_config("")).unwrap();
+    let stood = run_script(&mut stand, &Script::Stand, 60.0, |_| {});
+    assert!(stood.distance_m < 0.01);
+}
+
+#[test]
+fn same_seed_same_run_other_seed_other_run() {
+    let run = |seed: u64| {
+        let mut twin = Twin::from_config(twin_config(&format!("seed = {seed}\n[domain_rand]\nenabled = true"))).unwrap();
+        let joints = twin.robot().config.joints.clone();
+        let script = Script::Trot(twin.config().gait.clone());
+        let mut log = Vec::new();
+        for k in 0..200 {
+            let t = twin.truth().time_s;
+            let out = step(&mut twin, k + 1, script.targets(t, &joints));
+            log.push(format!("{:?}{:?}", out.telemetry, out.mocap));
+        }
+        log
+    };
+    assert_eq!(run(7), run(7));
+    assert_ne!(run(7), run(8));
+}
+
+#[test]
+fn another_quadruped_loads_from_files_without_code_changes() {
+    // Same joint structure, 30 % longer legs, heavier body, different joint names.
+    let dir = std::env::temp_dir().join(format!("quaid-robot-{}", std::process::id()));
+    std::fs::create_dir_all(dir.join("urdf")).unwrap();
+    let urdf = DEFAULT_URDF
+        .replace(r#"xyz="0 0 -0.075""#, r#"xyz="0 0 -0.0975""#)
+        .replace(r#"<mass value="0.85"/>"#, r#"<mass value="1.1"/>"#)
+        .replace(r#"origin xyz="0 0 -0.085"/><geometry><sphere"#, r#"origin xyz="0 0 -0.11"/><geometry><sphere"#)
+        .replace("_hip\"", "_hip_pitch\"");
+    std::fs::write(dir.join("urdf/big.urdf"), urdf).unwrap();
+    let config = DEFAULT_ROBOT_CONFIG.replace("urdf/quaid.urdf", "urdf/big.urdf").replace("_hip\"", "_hip_pitch\"");
+    std::fs::write(dir.join("big.toml"), config).unwrap();
+    let twin_toml = dir.join("twin.toml");
+    std::fs::write(&twin_toml, "[robot]\nconfig = \"big.toml\"\n").unwrap();
+
+    let mut twin = Twin::from_config(quaid_sim::TwinConfig::load(&twin_toml).unwrap()).unwrap();
+    let default_height = Twin::from_config(twin_config("")).unwrap().nominal_height_m();
+    assert!(twin.nominal_height_m() > default_height + 0.02, "{} vs {default_height}", twin.nominal_height_m());
+    let nominal = twin.nominal_height_m();
+    run_script(&mut twin, &Script::Stand, 5.0, |_| {});
+    assert!((twin.truth().position_m[2] - nominal).abs() < 0.015);
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn bad_robot_descriptions_give_errors_that_name_the_problem() {
+    let config = RobotConfig::builtin();
+    let dir = std::path::Path::new(".");
+    // Malformed URDF.
+    let err = RobotModel::new(config.clone(), "<robot name=\"x\"><link name=\"a\">", "broken.urdf", dir).unwrap_err();
+    assert!(matches!(err, SimError::Urdf { .. }) && err.to_string().contains("broken.urdf"), "{err}");
+    // Unknown joint name.
+    let urdf = DEFAULT_URDF.replace("\"rl_knee\"", "\"rl_elbow\"");
+    let err = RobotModel::new(config.clone(), &urdf, "renamed.urdf", dir).unwrap_err().to_string();
+    assert!(err.contains("rl_knee") && err.contains("rl_elbow"), "{err}");
+    // Calibration outside the URDF's joint limits.
+    let urdf = DEFAULT_URDF.replace(r#"<limit lower="-1.6" upper="1.6""#, r#"<limit lower="-1.6" upper="0.05""#);
+    let err = RobotModel::new(config, &urdf, "tight.urdf", dir).unwrap_err().to_string();
+    assert!(err.contains("fl_hip") && err.contains("limits"), "{err}");
+    // Missing files, named.
+    let err = RobotModel::load(std::path::Path::new("/nonexistent/robot.toml")).unwrap_err().to_string();
+    assert!(err.contains("/nonexistent/robot.toml"), "{err}");
+    let err = quaid_sim::TwinConfig::load(std::path::Path::new("/nonexistent/twin.toml")).unwrap_err().to_string();
+    assert!(err.contains("/nonexistent/twin.toml"), "{err}");
+    let cfg = twin_config("[robot]\nconfig = \"/nonexistent/r.toml\"");
+    let err = Twin::from_config(cfg).err().unwrap().to_string();
+    assert!(err.contains("/nonexistent/r.toml"), "{err}");
+    // A URDF named by a robot config that does not exist.
+    let d = std::env::temp_dir().join(format!("quaid-missing-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    std::fs::write(d.join("r.toml"), DEFAULT_ROBOT_CONFIG.replace("urdf/quaid.urdf", "nope.urdf")).unwrap();
+    let err = RobotModel::load(&d.join("r.toml")).unwrap_err().to_string();
+    assert!(err.contains("nope.urdf") && err.contains("URDF"), "{err}");
+    std::fs::remove_dir_all(d).ok();
+}
+
+#[test]
+fn bad_commands_are_rejected_counted_and_never_applied() {
+    let mut twin = Twin::from_config(twin_config(BENCH)).unwrap();
+    for k in 0..50 {
+        step(&mut twin, k + 1, [0.0; 8]);
+    }
+    let before = twin.truth().joints_rad;
+    for bad in [f32::NAN, f32::INFINITY, 1.5, -7.0] {
+        let mut targets = [0.5f32; 8];
+        targets[3] = bad;
+        let cmd = quaid_robot::ServoCommand { seq: 999, t_us: 0, targets };
+        let err = twin.command(&cmd).unwrap_err().to_string();
+        assert!(err.contains("fr_knee"), "{err}");
+    }
+    for _ in 0..50 {
+        let out = twin.advance();
+        assert_eq!(out.telemetry.last_cmd_seq, 50);
+    }
+    let after = twin.truth().joints_rad;
+    for i in 0..8 {
+        assert!((after[i] - before[i]).abs() < 0.01, "servo {i} moved");
+    }
+    assert_eq!(twin.stats().commands_rejected, 4);
+}
