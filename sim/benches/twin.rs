@@ -1,0 +1,59 @@
+//! Twin throughput on one core: control steps/s and real-time factor, for the default fidelity
+//! and the physics settings that cost the most, as ratios to the default in the same process.
+//!
+//!     cargo bench -p quaid-sim --bench twin
+//!
+//! Reference (not this process): MuJoCo Ant-v5 env.step, 50 ms of simulated time, ≈ 4,990/s on
+//! this machine kind (shared/anchors/PYTORCH_MUJOCO.md).
+
+use quaid_sim::report::run_script;
+use quaid_sim::scripted::Script;
+use quaid_sim::{Twin, TwinConfig};
+
+const MUJOCO_ANT_STEPS_PER_S: f64 = 4990.0;
+
+fn measure(overrides: &str, trot: bool) -> (f64, f64) {
+    let config = TwinConfig::from_toml_str(overrides, "<bench>", ".".into()).expect("bench config");
+    let mut rates = Vec::new();
+    let mut rtf = Vec::new();
+    for seed in 0..3 {
+        let mut c = config.clone();
+        c.seed = seed;
+        let script = if trot { Script::Trot(c.gait.clone()) } else { Script::Stand };
+        let mut twin = Twin::from_config(c).expect("twin");
+        let s = run_script(&mut twin, &script, 30.0, |_| {});
+        rates.push(s.control_steps_per_s);
+        rtf.push(s.real_time_factor);
+    }
+    rates.sort_by(f64::total_cmp);
+    rtf.sort_by(f64::total_cmp);
+    (rates[1], rtf[1])
+}
+
+fn main() {
+    let variants = [
+        ("default (200 Hz, 1 solver iteration)", ""),
+        ("240 Hz, 1 iteration", "[physics]\nphysics_hz = 240.0"),
+        ("200 Hz, 2 iterations", "[physics]\nsolver_iterations = 2"),
+        ("240 Hz, 4 iterations (rapier's default)", "[physics]\nphysics_hz = 240.0\nsolver_iterations = 4"),
+        ("100 Hz, 1 iteration", "[physics]\nphysics_hz = 100.0"),
+        ("default + IMU + range sensor", "[imu]\nenabled = true\n[range]\nenabled = true"),
+        ("default, no contact recycling", "[physics]\ncontact_recycling = false"),
+        ("default, friction outside bias pass (creeps)", "[physics]\nfriction_in_bias_pass = false"),
+    ];
+    println!("| configuration | gait | control steps/s | × real time | ratio to default | ratio to MuJoCo Ant |");
+    println!("|---|---|---|---|---|---|");
+    for trot in [false, true] {
+        let gait = if trot { "trot" } else { "stand" };
+        let mut baseline = None;
+        for (name, overrides) in variants {
+            let (rate, rtf) = measure(overrides, trot);
+            let base = *baseline.get_or_insert(rate);
+            println!(
+                "| {name} | {gait} | {rate:.0} | {rtf:.0} | {:.2} | {:.2} |",
+                rate / base,
+                rate / MUJOCO_ANT_STEPS_PER_S
+            );
+        }
+    }
+}
