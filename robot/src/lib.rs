@@ -4,12 +4,13 @@
 //! normalized command range to joint angles, the servo's datasheet physics) and the message types
 //! that cross the link (servo command, telemetry, motion-capture pose).
 //!
-//! Dependencies: serde and toml only. This crate must not depend on any other crate of ours, nor
+//! Dependencies: serde, serde_json and toml only. This crate must not depend on any other crate of ours, nor
 //! on a physics engine or a learning library: firmware authors read it without the rest.
 
 mod config;
 mod error;
 mod msg;
+pub mod wire;
 
 pub use config::{JointCalibration, RobotConfig, ServoSpec, resolve_relative};
 pub use error::RobotError;

@@ -24,6 +24,7 @@ pub struct ServoCommand {
     /// Sender's clock when the command was issued, in microseconds.
     pub t_us: u64,
     /// Normalized targets, one per servo in `LEG_NAMES` order (hip, knee per leg).
+    #[serde(deserialize_with = "per_servo")]
     pub targets: [f32; NUM_SERVOS],
 }
 
@@ -35,8 +36,10 @@ pub struct Telemetry {
     /// Robot clock (time since boot) when the sample was taken, in microseconds.
     pub t_us: u64,
     /// Measured servo positions, normalized like the command (the servo's own readback).
+    #[serde(deserialize_with = "per_servo")]
     pub positions: [f32; NUM_SERVOS],
     /// Estimated current drawn by each servo, in amperes.
+    #[serde(deserialize_with = "per_servo")]
     pub current_a: [f32; NUM_SERVOS],
     /// Sequence number of the last command the robot applied (0 before the first).
     pub last_cmd_seq: u64,
@@ -73,4 +76,10 @@ pub struct MocapPose {
     pub position_m: [f32; 3],
     /// Body orientation quaternion (w, x, y, z), body to platform frame.
     pub quat_wxyz: [f32; 4],
+}
+
+/// Reads exactly one number per servo; any other count is an "invalid length" error.
+fn per_servo<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[f32; NUM_SERVOS], D::Error> {
+    let values = Vec::<f32>::deserialize(d)?;
+    values.try_into().map_err(|v: Vec<f32>| serde::de::Error::invalid_length(v.len(), &"one number per servo (8)"))
 }

@@ -393,3 +393,26 @@ fn bad_commands_are_rejected_counted_and_never_applied() {
     }
     assert_eq!(twin.stats().commands_rejected, 4);
 }
+
+#[test]
+fn everything_the_twin_publishes_survives_the_wire_encoding() {
+    use quaid_robot::wire::WireMessage;
+    use quaid_robot::{MocapPose, Telemetry};
+    let cfg = "[imu]\nenabled = true\n[range]\nenabled = true";
+    let mut twin = Twin::from_config(twin_config(cfg)).unwrap();
+    let joints = twin.robot().config.joints.clone();
+    let script = Script::Trot(twin.config().gait.clone());
+    let mut frames = 0;
+    for k in 0..200 {
+        let t = twin.truth().time_s;
+        let out = step(&mut twin, k + 1, script.targets(t, &joints));
+        let bytes = out.telemetry.encode();
+        assert!(bytes.len() <= quaid_robot::wire::MAX_PAYLOAD_BYTES, "{} bytes", bytes.len());
+        assert_eq!(Telemetry::decode(&bytes).unwrap(), out.telemetry);
+        for f in out.mocap {
+            assert_eq!(MocapPose::decode(&f.encode()).unwrap(), f);
+            frames += 1;
+        }
+    }
+    assert!(frames > 1000, "{frames}");
+}

@@ -1,0 +1,206 @@
+//! The wire encoding of the messages (see `PROTOCOL.md`): versioned JSON, small enough for an
+//! ESP32, checked on the way in so that nothing malformed can reach a servo.
+
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+use crate::{MocapPose, SCHEMA_VERSION, ServoCommand, Telemetry};
+
+/// Largest payload any quaid message may have, bytes (the ESP32 firmware's receive buffer).
+pub const MAX_PAYLOAD_BYTES: usize = 1024;
+
+/// Why a payload was refused. Each kind is counted and logged once by the receiver.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RejectKind {
+    TooLarge,
+    Malformed,
+    WrongVersion,
+    WrongLength,
+    NonFinite,
+    OutOfRange,
+}
+
+/// A refused payload: what kind of problem, and the details.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{kind:?}: {detail}")]
+pub struct Rejected {
+    pub kind: RejectKind,
+    pub detail: String,
+}
+
+fn reject(kind: RejectKind, detail: impl Into<String>) -> Rejected {
+    Rejected { kind, detail: detail.into() }
+}
+
+#[derive(Serialize)]
+struct Out<'a, T> {
+    v: u32,
+    #[serde(flatten)]
+    msg: &'a T,
+}
+
+#[derive(Deserialize)]
+struct VersionOnly {
+    v: Option<serde_json::Value>,
+}
+
+/// A message that travels over the link.
+pub trait WireMessage: Serialize + DeserializeOwned {
+    /// Checks the values once parsed (finite numbers, ranges).
+    fn check(&self) -> Result<(), Rejected>;
+
+    /// The JSON payload, `{"v": 1, ...}`.
+    fn encode(&self) -> Vec<u8> {
+        serde_json::to_vec(&Out { v: SCHEMA_VERSION, msg: self }).expect("messages always serialize")
+    }
+
+    /// Parses and checks a payload.
+    fn decode(payload: &[u8]) -> Result<Self, Rejected> {
+        if payload.len() > MAX_PAYLOAD_BYTES {
+            return Err(reject(RejectKind::TooLarge, format!("{} bytes, limit {MAX_PAYLOAD_BYTES}", payload.len())));
+        }
+        let version: VersionOnly =
+            serde_json::from_slice(payload).map_err(|e| reject(RejectKind::Malformed, e.to_string()))?;
+        match version.v {
+            Some(serde_json::Value::Number(n)) if n.as_u64() == Some(u64::from(SCHEMA_VERSION)) => {}
+            other => {
+                return Err(reject(RejectKind::WrongVersion, format!("schema version {other:?}, this build speaks {SCHEMA_VERSION}")));
+            }
+        }
+        let msg: Self = serde_json::from_slice(payload).map_err(|e| {
+            let text = e.to_string();
+            // serde reports a wrong-sized array as "invalid length N, expected ...".
+            let kind = if text.contains("invalid length") {
+                RejectKind::WrongLength
+            } else {
+                RejectKind::Malformed
+            };
+            reject(kind, text)
+        })?;
+        msg.check()?;
+        Ok(msg)
+    }
+}
+
+fn all_finite(name: &str, xs: &[f32]) -> Result<(), Rejected> {
+    match xs.iter().position(|x| !x.is_finite()) {
+        Some(i) => Err(reject(RejectKind::NonFinite, format!("{name}[{i}] is {}", xs[i]))),
+        None => Ok(()),
+    }
+}
+
+impl WireMessage for ServoCommand {
+    fn check(&self) -> Result<(), Rejected> {
+        all_finite("targets", &self.targets)?;
+        if let Some(i) = self.targets.iter().position(|u| u.abs() > 1.0) {
+            return Err(reject(RejectKind::OutOfRange, format!("targets[{i}] = {} is outside [-1, 1]", self.targets[i])));
+        }
+        Ok(())
+    }
+}
+
+impl WireMessage for Telemetry {
+    fn check(&self) -> Result<(), Rejected> {
+        all_finite("positions", &self.positions)?;
+        all_finite("current_a", &self.current_a)?;
+        if let Some(imu) = &self.imu {
+            all_finite("imu.quat_wxyz", &imu.quat_wxyz)?;
+            all_finite("imu.gyro_rad_s", &imu.gyro_rad_s)?;
+        }
+        if let Some(d) = self.range.and_then(|r| r.distance_m) {
+            all_finite("range.distance_m", &[d])?;
+        }
+        Ok(())
+    }
+}
+
+impl WireMessage for MocapPose {
+    fn check(&self) -> Result<(), Rejected> {
+        all_finite("position_m", &self.position_m)?;
+        all_finite("quat_wxyz", &self.quat_wxyz)?;
+        let norm = self.quat_wxyz.iter().map(|x| x * x).sum::<f32>().sqrt();
+        if (norm - 1.0).abs() > 0.01 {
+            return Err(reject(RejectKind::OutOfRange, format!("quat_wxyz has norm {norm}, expected 1")));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn command() -> ServoCommand {
+        ServoCommand { seq: 42, t_us: 1_000_000, targets: [0.0, 0.5, -0.5, 1.0, -1.0, 0.25, 0.0, 0.1] }
+    }
+
+    #[test]
+    fn round_trips_and_fits_an_esp32_buffer() {
+        let bytes = command().encode();
+        assert!(bytes.len() < 200, "{} bytes", bytes.len());
+        assert!(bytes.starts_with(br#"{"v":1,"#));
+        assert_eq!(ServoCommand::decode(&bytes).unwrap(), command());
+    }
+
+    #[test]
+    fn each_bad_payload_is_refused_with_its_kind() {
+        let cases: [(&[u8], RejectKind); 9] = [
+            (b"{not json", RejectKind::Malformed),
+            (br#"{"v":2,"seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::WrongVersion),
+            (br#"{"seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::WrongVersion),
+            (br#"{"v":"1","seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::WrongVersion),
+            (br#"{"v":1,"seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0]}"#, RejectKind::WrongLength),
+            (br#"{"v":1,"seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0,0]}"#, RejectKind::WrongLength),
+            (br#"{"v":1,"seq":1,"t_us":0,"targets":[0,0,0,NaN,0,0,0,0]}"#, RejectKind::Malformed),
+            (br#"{"v":1,"seq":1,"t_us":0,"targets":[0,0,0,1e39,0,0,0,0]}"#, RejectKind::NonFinite),
+            (br#"{"v":1,"seq":1,"t_us":0,"targets":[0,0,0,1.5,0,0,0,0]}"#, RejectKind::OutOfRange),
+        ];
+        for (payload, kind) in cases {
+            let err = ServoCommand::decode(payload).unwrap_err();
+            assert_eq!(err.kind, kind, "{}: {err}", String::from_utf8_lossy(payload));
+        }
+        let big = vec![b' '; MAX_PAYLOAD_BYTES + 1];
+        assert_eq!(ServoCommand::decode(&big).unwrap_err().kind, RejectKind::TooLarge);
+    }
+
+    #[test]
+    fn arbitrary_bytes_never_panic_and_never_yield_an_out_of_range_target() {
+        // A deterministic mutation fuzz: random byte edits of valid payloads, and random bytes.
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let valid = command().encode();
+        let mut accepted = 0;
+        for round in 0..50_000 {
+            let mut payload = if round % 4 == 0 {
+                (0..(next() % 300)).map(|_| next() as u8).collect::<Vec<u8>>()
+            } else {
+                valid.clone()
+            };
+            for _ in 0..(1 + next() % 4) {
+                if payload.is_empty() {
+                    break;
+                }
+                let i = (next() as usize) % payload.len();
+                match next() % 3 {
+                    0 => payload[i] = next() as u8,
+                    1 => {
+                        payload.remove(i);
+                    }
+                    _ => payload.insert(i, b"0123456789.-e,[]{}\"NaInf"[(next() % 24) as usize]),
+                }
+            }
+            if let Ok(cmd) = ServoCommand::decode(&payload) {
+                accepted += 1;
+                assert!(cmd.targets.iter().all(|u| u.is_finite() && u.abs() <= 1.0), "{cmd:?}");
+            }
+        }
+        // Some single-digit edits stay valid: the fuzz reaches the checks, not only the parser.
+        assert!(accepted > 100, "only {accepted} mutated payloads parsed");
+    }
+}
