@@ -9,13 +9,15 @@
 
 mod config;
 mod error;
+mod link;
 mod msg;
 pub mod wire;
 
 pub use config::{JointCalibration, RobotConfig, ServoSpec, resolve_relative};
 pub use error::RobotError;
+pub use link::{Inbound, Link, LinkError};
 pub use msg::{
-    ImuReading, LEG_NAMES, MocapPose, NUM_SERVOS, RangeReading, SCHEMA_VERSION, ServoCommand,
+    ImuReading, Intervention, InterventionKind, LEG_NAMES, MocapPose, NUM_SERVOS, RangeReading, SCHEMA_VERSION, ServoCommand,
     Telemetry,
 };
 

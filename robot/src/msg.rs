@@ -83,3 +83,32 @@ fn per_servo<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[f32; NUM_SERVOS]
     let values = Vec::<f32>::deserialize(d)?;
     values.try_into().map_err(|v: Vec<f32>| serde::de::Error::invalid_length(v.len(), &"one number per servo (8)"))
 }
+
+/// Why the person at the platform had to step in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InterventionKind {
+    LeftPlatform,
+    Fell,
+}
+
+/// One manual reset, as the `event` topic carries it: why, where the robot was, where it was
+/// put back. Interventions are a first-class metric: every report counts them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Intervention {
+    /// The publisher's event counter.
+    pub seq: u64,
+    /// Publisher's clock when the robot was picked up, microseconds.
+    pub t_us: u64,
+    pub kind: InterventionKind,
+    /// Body position (x, y) in the platform frame when it was picked up, metres.
+    pub position_m: [f32; 2],
+    /// Where it was put down, metres.
+    pub placed_at_m: [f32; 2],
+}
+
+impl Intervention {
+    pub fn time_s(&self) -> f64 {
+        self.t_us as f64 / 1e6
+    }
+}

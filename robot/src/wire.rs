@@ -4,7 +4,7 @@
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-use crate::{MocapPose, SCHEMA_VERSION, ServoCommand, Telemetry};
+use crate::{Intervention, MocapPose, SCHEMA_VERSION, ServoCommand, Telemetry};
 
 /// Largest payload any quaid message may have, bytes (the ESP32 firmware's receive buffer).
 pub const MAX_PAYLOAD_BYTES: usize = 1024;
@@ -124,6 +124,13 @@ impl WireMessage for MocapPose {
             return Err(reject(RejectKind::OutOfRange, format!("quat_wxyz has norm {norm}, expected 1")));
         }
         Ok(())
+    }
+}
+
+impl WireMessage for Intervention {
+    fn check(&self) -> Result<(), Rejected> {
+        all_finite("position_m", &self.position_m)?;
+        all_finite("placed_at_m", &self.placed_at_m)
     }
 }
 

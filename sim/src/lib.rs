@@ -23,5 +23,6 @@ pub use config::{
     RangeConfig, ResetPlacement, ResetYaw, RobotSection, ServoLinkConfig, TwinConfig,
 };
 pub use error::SimError;
-pub use twin::{Intervention, InterventionKind, StepOutput, Truth, Twin, TwinStats};
+pub use quaid_robot::{Intervention, InterventionKind};
+pub use twin::{StepOutput, Truth, Twin, TwinStats};
 pub use world::{BuildParams, Placement, RobotModel};

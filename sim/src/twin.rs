@@ -7,7 +7,7 @@
 
 use std::collections::VecDeque;
 
-use quaid_robot::{MocapPose, NUM_SERVOS, ServoCommand, Telemetry};
+use quaid_robot::{Intervention, InterventionKind, MocapPose, NUM_SERVOS, ServoCommand, Telemetry};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::{Pose, Vec3};
@@ -18,23 +18,6 @@ use crate::sensors::{Imu, RangeSensor};
 use crate::servo::{Servo, ServoParams};
 use crate::world::{BuildParams, Placement, RobotModel, World};
 use crate::{ResetPlacement, ResetYaw, SimError, TwinConfig};
-
-/// Why the person at the platform had to step in.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum InterventionKind {
-    LeftPlatform,
-    Fell,
-}
-
-/// One manual reset: when, why, where the robot was and where it was put back.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct Intervention {
-    pub time_s: f64,
-    pub kind: InterventionKind,
-    pub position_m: [f32; 2],
-    pub placed_at_m: [f32; 2],
-}
 
 /// What one control period produced: the robot's telemetry sample, the motion-capture frames
 /// published during the period (oldest first; may be empty), and any interventions.
@@ -359,7 +342,13 @@ impl Twin {
             servo.rest_at(q);
         }
         self.fallen_for_s = 0.0;
-        let event = Intervention { time_s: self.time_s, kind, position_m: [x, y], placed_at_m: [px, py] };
+        let event = Intervention {
+            seq: self.interventions.len() as u64 + 1,
+            t_us: (self.time_s * 1e6).round() as u64,
+            kind,
+            position_m: [x, y],
+            placed_at_m: [px, py],
+        };
         self.interventions.push(event.clone());
         vec![event]
     }
@@ -383,5 +372,18 @@ impl Twin {
     /// The range sensor's noiseless distance, for tests.
     pub fn true_range_m(&self) -> Option<f32> {
         self.range.as_ref().and_then(|r| r.true_distance(&self.world.body_pose()))
+    }
+}
+
+/// The twin as a link: the trainer's side of an in-process robot, in lockstep (one control
+/// period per telemetry sample). The same trait is implemented over MQTT.
+impl quaid_robot::Link for Twin {
+    fn send(&mut self, cmd: &ServoCommand) -> Result<(), quaid_robot::LinkError> {
+        self.command(cmd).map_err(|e| quaid_robot::LinkError::Refused(e.to_string()))
+    }
+
+    fn next(&mut self, _timeout: std::time::Duration) -> Result<quaid_robot::Inbound, quaid_robot::LinkError> {
+        let out = self.advance();
+        Ok(quaid_robot::Inbound { telemetry: out.telemetry, mocap: out.mocap, events: out.interventions })
     }
 }

@@ -274,7 +274,7 @@ fn leaving_the_platform_triggers_exactly_one_intervention() {
     let e = &events[0];
     assert_eq!(e.kind, InterventionKind::LeftPlatform);
     assert!(e.position_m[0] > 1.75 && e.position_m[0] < 1.80, "left at {:?}", e.position_m);
-    assert!(e.time_s > 0.5 && e.time_s < 60.0);
+    assert!(e.time_s() > 0.5 && e.time_s() < 60.0);
     assert_eq!(e.placed_at_m, [0.0, 0.0]); // reset = "center" puts it back in the middle
     assert_eq!(twin.interventions(), &events[..]);
     assert_eq!(twin.stats().interventions, 1);
@@ -415,4 +415,22 @@ fn everything_the_twin_publishes_survives_the_wire_encoding() {
         }
     }
     assert!(frames > 1000, "{frames}");
+}
+
+#[test]
+fn the_twin_as_a_link_gives_the_same_streams_as_its_direct_api() {
+    use quaid_robot::{Link, ServoCommand};
+    let targets = |k: u64| std::array::from_fn(|i| ((k as f32 * 0.1 + i as f32).sin() * 0.5));
+    let mut direct = Twin::from_config(twin_config("")).unwrap();
+    let mut linked = Twin::from_config(twin_config("")).unwrap();
+    let link: &mut dyn Link = &mut linked;
+    for k in 1..200u64 {
+        let a = step(&mut direct, k, targets(k));
+        link.send(&ServoCommand { seq: k, t_us: 0, targets: targets(k) }).unwrap();
+        let b = link.next(std::time::Duration::from_secs(1)).unwrap();
+        assert_eq!((a.telemetry, a.mocap, a.interventions), (b.telemetry, b.mocap, b.events));
+    }
+    let mut bad = [0.0f32; 8];
+    bad[0] = f32::NAN;
+    assert!(matches!(link.send(&ServoCommand { seq: 200, t_us: 0, targets: bad }), Err(quaid_robot::LinkError::Refused(_))));
 }

@@ -1,0 +1,36 @@
+//! The trainer's view of a robot: send commands, receive what the robot and the motion-capture
+//! system published. Everything above a link is the same code whichever link it is: the
+//! in-process twin (lockstep), the twin over MQTT, or the hardware over MQTT.
+
+use std::time::Duration;
+
+use crate::{Intervention, MocapPose, ServoCommand, Telemetry};
+
+/// What arrived with one telemetry sample: the sample, the mocap frames published since the
+/// previous one (oldest first; possibly none), and interventions.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Inbound {
+    pub telemetry: Telemetry,
+    pub mocap: Vec<MocapPose>,
+    pub events: Vec<Intervention>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    /// The command was refused before it could reach a servo (and counted).
+    #[error("command refused: {0}")]
+    Refused(String),
+    /// No telemetry within the timeout.
+    #[error("no telemetry from the robot within {0:?}")]
+    Timeout(Duration),
+    /// The link is down (broker unreachable, robot offline).
+    #[error("link down: {0}")]
+    Down(String),
+}
+
+pub trait Link {
+    /// Sends a servo command to the robot.
+    fn send(&mut self, cmd: &ServoCommand) -> Result<(), LinkError>;
+    /// Waits at most `timeout` for the robot's next telemetry sample.
+    fn next(&mut self, timeout: Duration) -> Result<Inbound, LinkError>;
+}
