@@ -211,7 +211,7 @@ impl Twin {
     }
 
     pub fn control_period_s(&self) -> f64 {
-        f64::from(self.config.physics.control_period_s)
+        self.config.physics.substeps() as f64 / f64::from(self.config.physics.physics_hz)
     }
 
     pub fn stats(&self) -> TwinStats {
@@ -259,8 +259,9 @@ impl Twin {
                 current_sum[i] += servo.current_a(servo.torque_nm(q - trim, qd));
             }
             self.world.step();
-            self.time_s += f64::from(dt);
             self.stats.physics_steps += 1;
+            // Time from the step count, not a running f32 sum, so clocks do not drift.
+            self.time_s = self.stats.physics_steps as f64 / f64::from(self.config.physics.physics_hz);
             let pose = self.world.body_pose();
             self.mocap.observe(self.time_s, &pose, &mut self.streams.mocap);
         }

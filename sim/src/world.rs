@@ -251,13 +251,13 @@ impl World {
     }
 
     fn set_motor(&mut self, h: MultibodyJointHandle, pos: f32, vel: f32, k: f32, d: f32, max_torque: f32) {
-        if let Some((mb, link_id)) = self.physics.multibody_joints.get_mut(h) {
-            if let Some(link) = mb.link_mut(link_id) {
-                let data = &mut link.joint.data;
-                data.set_motor_model(JointAxis::AngX, MotorModel::ForceBased);
-                data.set_motor(JointAxis::AngX, pos, vel, k, d);
-                data.set_motor_max_force(JointAxis::AngX, max_torque);
-            }
+        if let Some((mb, link_id)) = self.physics.multibody_joints.get_mut(h)
+            && let Some(link) = mb.link_mut(link_id)
+        {
+            let data = &mut link.joint.data;
+            data.set_motor_model(JointAxis::AngX, MotorModel::ForceBased);
+            data.set_motor(JointAxis::AngX, pos, vel, k, d);
+            data.set_motor_max_force(JointAxis::AngX, max_torque);
         }
     }
 

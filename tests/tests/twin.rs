@@ -420,7 +420,7 @@ fn everything_the_twin_publishes_survives_the_wire_encoding() {
 #[test]
 fn the_twin_as_a_link_gives_the_same_streams_as_its_direct_api() {
     use quaid_robot::{Link, ServoCommand};
-    let targets = |k: u64| std::array::from_fn(|i| ((k as f32 * 0.1 + i as f32).sin() * 0.5));
+    let targets = |k: u64| std::array::from_fn(|i| (k as f32 * 0.1 + i as f32).sin() * 0.5);
     let mut direct = Twin::from_config(twin_config("")).unwrap();
     let mut linked = Twin::from_config(twin_config("")).unwrap();
     let link: &mut dyn Link = &mut linked;
