@@ -60,13 +60,6 @@ impl ServoSpec {
     pub fn rated_speed_rad_s(&self) -> f32 {
         60f32.to_radians() / self.rated_speed_s_per_60deg
     }
-
-    /// Current drawn while producing `torque_nm` (a DC motor's current is proportional to its
-    /// torque: idle current at zero torque, stall current at stall torque).
-    pub fn current_a(&self, torque_nm: f32) -> f32 {
-        let fraction = (torque_nm.abs() / self.stall_torque_nm).min(1.0);
-        self.idle_current_a + (self.stall_current_a - self.idle_current_a) * fraction
-    }
 }
 
 /// How one servo maps the normalized command u ∈ [-1, 1] to its URDF joint angle q:

@@ -111,20 +111,6 @@ impl RobotModel {
         self.urdf.links.len()
     }
 
-    /// Total mass of the robot as described, kg.
-    pub fn mass_kg(&self) -> f32 {
-        self.urdf.links.iter().map(|l| l.inertial.mass.value as f32).sum()
-    }
-
-    /// The URDF limits of each servo's joint, in command order.
-    pub fn joint_limits(&self) -> [(f32, f32); NUM_SERVOS] {
-        std::array::from_fn(|i| {
-            let name = &self.config.joints[i].name;
-            let j = self.urdf.joints.iter().find(|j| &j.name == name).expect("checked in new");
-            (j.limit.lower as f32, j.limit.upper as f32)
-        })
-    }
-
     /// Builds a fresh world with the robot put down at `placement`.
     pub fn build(&self, physics: &PhysicsConfig, params: &BuildParams, placement: &Placement) -> Result<World, SimError> {
         // Measure the assembled robot's lowest point with the body at the origin, then put it

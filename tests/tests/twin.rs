@@ -199,13 +199,11 @@ body_fixed_at_m = 0.5
         // The command is applied at the start of the physics step that reports it: subtract
         // that step (the telemetry's resolution).
         delays.push(twin.truth().time_s - sent - 0.005);
-        let truth = twin.truth().joints_rad;
         for _ in steps..20 {
             out = twin.advance();
         }
         let calib = &twin.robot().config.joints;
         let t2 = twin.truth().joints_rad;
-        let _ = truth;
         for i in 0..8 {
             readback_err.push(f64::from(calib[i].to_angle(out.telemetry.positions[i]) - t2[i]));
         }
