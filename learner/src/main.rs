@@ -1,9 +1,11 @@
 //! `quaid`: the command line of the quaid system.
 
 use std::path::PathBuf;
+use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
+use quaid_learner::{RobotEnv, TrainConfig, TrainOptions};
 use quaid_sim::report::{Summary, run_script};
 use quaid_sim::scripted::Script;
 use quaid_sim::{Twin, TwinConfig};
@@ -19,6 +21,28 @@ struct Cli {
 enum Command {
     /// Run the twin in-process with a scripted command source and report what the body did.
     Sim(SimArgs),
+    /// Train a policy with R-TD3 (on the in-process twin unless the configuration says otherwise).
+    Train(TrainArgs),
+}
+
+#[derive(clap::Args)]
+struct TrainArgs {
+    /// Training configuration TOML (default: the embedded one, the paper's setup; a file only
+    /// needs what it changes). Shipped: learner/configs/paper-{yaw,uniform,normal}.toml.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Training steps (default: episodes × episode_steps from the configuration).
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Seed (overrides the configuration's; also seeds the twin).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Run directory (default: runs/<config name>-seed<seed>). An existing run is never overwritten.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
 }
 
 #[derive(clap::Args)]
@@ -54,7 +78,44 @@ enum Gait {
 fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Sim(args) => sim(args),
+        Command::Train(args) => train(args),
     }
+}
+
+fn train(args: TrainArgs) -> Result<()> {
+    let mut config = match &args.config {
+        Some(path) => TrainConfig::load(path)?,
+        None => TrainConfig::default(),
+    };
+    if let Some(seed) = args.seed {
+        config.seed = seed;
+    }
+    let name = args.config.as_ref().and_then(|p| p.file_stem()).map_or("default".into(), |s| s.to_string_lossy().into_owned());
+    let out = args.out.unwrap_or_else(|| PathBuf::from(format!("runs/{name}-seed{}", config.seed)));
+    anyhow::ensure!(!out.join("config.toml").exists(), "{} already holds a run; choose another --out (nothing was overwritten)", out.display());
+    let mut twin_config = config.twin_config()?;
+    twin_config.seed = config.seed;
+    let twin = Twin::from_config(twin_config).context("building the twin")?;
+    let mut env = RobotEnv::new(Box::new(twin), &config, Duration::from_secs(2));
+    let steps = args.steps.unwrap_or(config.total_steps());
+    eprintln!("training {steps} steps ({} schedule, heading resets {:?}) into {}", serde_json::to_string(&config.run.schedule)?.trim_matches('"'), config.heading.strategy, out.display());
+    let summary = quaid_learner::train(&config, &mut env, &out, &TrainOptions { steps: args.steps, progress: !args.quiet })?;
+    println!("{} steps, {} episodes, {} updates in {:.0} s ({:.0} steps/s)", summary.steps, summary.episodes, summary.updates, summary.wall_s, summary.steps_per_s);
+    if let Some(best) = &summary.best {
+        let get = |n: &str| best.metrics.iter().find(|(k, _)| k == n).map_or(f64::NAN, |(_, v)| *v);
+        println!(
+            "best test (after step {}): return {:.2}, distance along the heading {:.3} m, mean |yaw error| {:.1}°, interventions {}",
+            best.after_step,
+            best.mean_return,
+            get("distance_m"),
+            get("yaw_error_abs_rad").to_degrees(),
+            get("interventions")
+        );
+    }
+    let counters = env.counters();
+    println!("link: {} mocap gaps, {} unacknowledged commands, {} interventions", counters.mocap_missing, counters.unacknowledged, counters.interventions);
+    println!("run saved in {}", out.display());
+    Ok(())
 }
 
 fn sim(args: SimArgs) -> Result<()> {

@@ -20,7 +20,7 @@ mod world;
 
 pub use config::{
     DEFAULT_TWIN_CONFIG, DomainRandConfig, FrictionModelName, GaitConfig, ImuConfig, MocapConfig, PhysicsConfig, PlatformConfig,
-    RangeConfig, ResetPlacement, ResetYaw, RobotSection, ServoLinkConfig, TwinConfig,
+    RangeConfig, ResetPlacement, ResetYaw, RobotSection, ServoLinkConfig, TwinConfig, merge as merge_toml,
 };
 pub use error::SimError;
 pub use quaid_robot::{Intervention, InterventionKind};

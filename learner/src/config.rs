@@ -1,0 +1,213 @@
+//! The training configuration: one TOML tree with embedded defaults (`configs/default.toml`),
+//! merged key by key under the user's file, then checked. Unknown keys and impossible values are
+//! refused with a message naming the field.
+
+use std::path::Path;
+
+use anyhow::{Context, Result, bail, ensure};
+use quaid_models::{Backend, EncoderConfig, Td3Config};
+use quaid_sim::{TwinConfig, merge_toml};
+use serde::{Deserialize, Serialize};
+
+pub const DEFAULT_TRAIN_CONFIG: &str = include_str!("../configs/default.toml");
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    pub seed: u64,
+    pub run: RunConfig,
+    pub heading: HeadingConfig,
+    pub observation: ObservationConfig,
+    pub reward: RewardWeights,
+    pub action: ActionConfig,
+    pub encoder: EncoderConfig,
+    pub td3: Td3Config,
+    /// Overrides of the twin configuration (in-process link).
+    pub twin: toml::Table,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Schedule {
+    Sync,
+    Concurrent,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    pub episodes: usize,
+    pub episode_steps: usize,
+    pub warmup_steps: usize,
+    pub exploration_noise: f64,
+    pub schedule: Schedule,
+    pub updates_per_step: f64,
+    pub replay_capacity: usize,
+    pub test_every: usize,
+    pub test_heading_offsets_deg: Vec<f64>,
+    pub backend: Backend,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HeadingStrategy {
+    Yaw,
+    Uniform,
+    Normal,
+    UniformThenNormal,
+    Curriculum,
+    Alternating,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HeadingConfig {
+    pub strategy: HeadingStrategy,
+    pub half_width_deg: f64,
+    pub sigma_deg: f64,
+    pub switch_after_steps: u64,
+    pub start_deg: f64,
+    pub over_steps: u64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObservationConfig {
+    pub time_since_action: bool,
+    pub distance: bool,
+    pub current: bool,
+    pub yaw_error: bool,
+    pub yaw_change: bool,
+    pub roll: bool,
+    pub servo_positions: bool,
+    pub current_threshold_a: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RewardWeights {
+    pub distance: f64,
+    pub yaw_change: f64,
+    pub yaw: f64,
+    pub roll: f64,
+    pub current: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActionConfig {
+    pub filter: f64,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self::from_toml_str("", "<defaults>").expect("the embedded training configuration is valid")
+    }
+}
+
+impl TrainConfig {
+    /// Parses `text` merged over the embedded defaults, then validates it.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self> {
+        let mut merged: toml::Table = DEFAULT_TRAIN_CONFIG.parse().context("the embedded training configuration")?;
+        let user: toml::Table = text.parse().with_context(|| format!("training configuration {origin} is not valid TOML"))?;
+        merge_toml(&mut merged, user);
+        let config: Self = toml::Value::Table(merged).try_into().with_context(|| format!("training configuration {origin}"))?;
+        config.validate().with_context(|| format!("training configuration {origin}"))?;
+        Ok(config)
+    }
+
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read the training configuration {}", path.display()))?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// The twin configuration: the twin's defaults with this file's `[twin]` section over them.
+    pub fn twin_config(&self) -> Result<TwinConfig> {
+        let text = toml::to_string(&self.twin).context("re-encoding the [twin] section")?;
+        Ok(TwinConfig::from_toml_str(&text, "[twin] section of the training configuration", std::env::current_dir()?)?)
+    }
+
+    /// Total training steps (the budget).
+    pub fn total_steps(&self) -> u64 {
+        (self.run.episodes * self.run.episode_steps) as u64
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        let r = &self.run;
+        ensure!(r.episodes > 0, "run.episodes must be at least 1");
+        ensure!(r.episode_steps > 0, "run.episode_steps must be at least 1, got 0");
+        ensure!(r.exploration_noise.is_finite() && r.exploration_noise >= 0.0, "run.exploration_noise must be ≥ 0, got {}", r.exploration_noise);
+        ensure!(r.updates_per_step.is_finite() && r.updates_per_step >= 0.0, "run.updates_per_step must be ≥ 0, got {}", r.updates_per_step);
+        ensure!(r.replay_capacity >= self.td3.batch_size, "run.replay_capacity ({}) must hold at least one batch (td3.batch_size = {})", r.replay_capacity, self.td3.batch_size);
+        ensure!(r.test_every > 0, "run.test_every must be at least 1");
+        ensure!(!r.test_heading_offsets_deg.is_empty(), "run.test_heading_offsets_deg must list at least one heading offset");
+        ensure!(r.test_heading_offsets_deg.iter().all(|d| d.is_finite()), "run.test_heading_offsets_deg must be finite numbers");
+        let h = &self.heading;
+        let angle = |name: &str, v: f64| {
+            ensure!(v.is_finite() && (0.0..=180.0).contains(&v), "heading.{name} must be in [0, 180] degrees, got {v}");
+            Ok(())
+        };
+        angle("half_width_deg", h.half_width_deg)?;
+        angle("sigma_deg", h.sigma_deg)?;
+        angle("start_deg", h.start_deg)?;
+        if h.strategy == HeadingStrategy::Curriculum {
+            ensure!(h.start_deg <= h.half_width_deg, "heading.start_deg ({}) must not exceed heading.half_width_deg ({})", h.start_deg, h.half_width_deg);
+            ensure!(h.over_steps > 0, "heading.over_steps must be at least 1");
+        }
+        ensure!(self.observation.current_threshold_a.is_finite() && self.observation.current_threshold_a >= 0.0, "observation.current_threshold_a must be ≥ 0 A, got {}", self.observation.current_threshold_a);
+        let o = &self.observation;
+        if ![o.time_since_action, o.distance, o.current, o.yaw_error, o.yaw_change, o.roll, o.servo_positions].contains(&true) {
+            bail!("[observation] switches every part off: the policy would be blind");
+        }
+        let w = &self.reward;
+        for (name, v) in [("distance", w.distance), ("yaw_change", w.yaw_change), ("yaw", w.yaw), ("roll", w.roll), ("current", w.current)] {
+            ensure!(v.is_finite(), "reward.{name} must be a finite number, got {v}");
+        }
+        ensure!((0.0..1.0).contains(&self.action.filter), "action.filter (c) must be in [0, 1), got {}", self.action.filter);
+        self.td3.validate().map_err(anyhow::Error::msg)?;
+        self.twin_config()?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn err(text: &str) -> String {
+        format!("{:#}", TrainConfig::from_toml_str(text, "test.toml").unwrap_err())
+    }
+
+    #[test]
+    fn defaults_are_the_papers() {
+        let c = TrainConfig::default();
+        assert_eq!((c.run.episodes, c.run.episode_steps), (600, 500));
+        assert_eq!(c.heading.strategy, HeadingStrategy::Normal);
+        assert_eq!(c.heading.sigma_deg, 45.0);
+        assert_eq!(c.action.filter, 0.5);
+        assert_eq!((c.reward.distance, c.reward.yaw_change, c.reward.yaw, c.reward.roll, c.reward.current), (1.0, 1.0, 0.1, 0.1, 1.0));
+        c.twin_config().unwrap();
+    }
+
+    #[test]
+    fn malformed_configs_name_what_is_wrong() {
+        assert!(err("[run]\nepisodes_steps = 3").contains("unknown field `episodes_steps`"), "{}", err("[run]\nepisodes_steps = 3"));
+        assert!(err("[heading]\nsigma_deg = -1.0").contains("heading.sigma_deg"));
+        assert!(err("[run]\nepisode_steps = 0").contains("run.episode_steps"));
+        assert!(err("[heading]\nstrategy = \"spiral\"").contains("unknown variant `spiral`"));
+        assert!(err("[action]\nfilter = 1.0").contains("action.filter"));
+        assert!(err("[td3]\ngamma = 1.5").contains("td3.gamma"));
+        assert!(err("[twin.physics]\nphysics_hz = -5.0").contains("physics_hz"), "{}", err("[twin.physics]\nphysics_hz = -5.0"));
+        assert!(err("seed = ").contains("not valid TOML"));
+        assert!(format!("{:#}", TrainConfig::load(Path::new("/nonexistent/train.toml")).unwrap_err()).contains("/nonexistent/train.toml"));
+    }
+
+    #[test]
+    fn the_shipped_configs_load() {
+        for s in ["yaw", "uniform", "normal"] {
+            let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("configs/paper-{s}.toml"));
+            let c = TrainConfig::load(&path).unwrap();
+            assert_eq!(serde_json::to_value(c.heading.strategy).unwrap(), s);
+        }
+    }
+}

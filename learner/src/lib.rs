@@ -1,0 +1,12 @@
+//! The trainer: R-TD3 over an environment built on any link (in-process twin, twin over MQTT,
+//! hardware). Nothing here knows which link it has.
+
+pub mod config;
+pub mod env;
+pub mod heading;
+pub mod replay;
+pub mod train;
+
+pub use config::TrainConfig;
+pub use env::{Environment, RobotEnv};
+pub use train::{RunSummary, TrainOptions, train};

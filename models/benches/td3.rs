@@ -1,0 +1,99 @@
+//! TD3 update throughput and batch-1 policy latency on burn's CPU backends, as a table.
+//!
+//!     cargo bench -p quaid-models --bench td3 [--features ndarray]
+//!
+//! Workload (as in ../shared/anchors): obs 80 (48 observation + 32 GRU hidden), act 8, actor and
+//! each critic 256×256, batch 256; one update = critic step, and every 2nd one the actor step and
+//! the Polyak updates. Host batches are uploaded each update. Median of 3 runs of 200 updates.
+//! The PyTorch figures are the anchors measured on this machine kind (torch 2.15 CPU).
+
+use std::time::Instant;
+
+use quaid_models::burn::prelude::*;
+use quaid_models::{Backend, Batch, EncoderConfig, Td3, Td3Config};
+
+const OBS: usize = 80;
+const ACT: usize = 8;
+
+fn batch(n: usize, salt: usize) -> Batch {
+    let f = |k: usize| (0..k).map(|i| (((i + salt * 7919) as f32) * 0.618).sin()).collect::<Vec<f32>>();
+    Batch { len: n, obs: f(n * OBS), act: f(n * ACT), rew: f(n), next_obs: f(n * OBS), done: vec![0.0; n] }
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+fn updates_per_s(device: &Device, hidden: usize, batch_size: usize) -> f64 {
+    let mut td3 = Td3::new(Td3Config { hidden: vec![hidden, hidden], batch_size, ..Td3Config::default() }, OBS, ACT, 0, device);
+    let pool: Vec<Batch> = (0..8).map(|s| batch(batch_size, s)).collect();
+    for i in 0..20 {
+        td3.update(&pool[i % 8]);
+    }
+    let runs = (0..3)
+        .map(|_| {
+            let t = Instant::now();
+            for i in 0..200 {
+                td3.update(&pool[i % 8]);
+            }
+            200.0 / t.elapsed().as_secs_f64()
+        })
+        .collect();
+    median(runs)
+}
+
+fn calls_per_s(mut f: impl FnMut()) -> f64 {
+    for _ in 0..200 {
+        f();
+    }
+    let runs = (0..3)
+        .map(|_| {
+            let t = Instant::now();
+            let mut n = 0;
+            while t.elapsed().as_secs_f64() < 0.5 {
+                for _ in 0..64 {
+                    f();
+                }
+                n += 64;
+            }
+            n as f64 / t.elapsed().as_secs_f64()
+        })
+        .collect();
+    median(runs)
+}
+
+fn main() {
+    let mut backends = vec![("flex", Backend::Flex)];
+    if Backend::Ndarray.device().is_ok() {
+        backends.push(("ndarray", Backend::Ndarray));
+    }
+    let x86v4 = if cfg!(feature = "x86-v4") { "+x86-v4" } else { "" };
+    println!("TD3 update (obs {OBS}, act {ACT}), updates/s, median of 3×200; one thread");
+    println!("| backend | 256×256, batch 256 | ratio to PyTorch 2 threads (219/s) | ratio to PyTorch 1 thread (165/s) | 128×128, batch 128 |");
+    println!("|---|---|---|---|---|");
+    for (name, backend) in &backends {
+        let device = backend.device().unwrap();
+        let big = updates_per_s(&device, 256, 256);
+        let small = updates_per_s(&device, 128, 128);
+        let label = if *name == "flex" { format!("{name}{x86v4}") } else { name.to_string() };
+        println!("| {label} | {big:.0} | {:.2}× | {:.2}× | {small:.0} |", big / 219.0, big / 165.0);
+    }
+    println!();
+    println!("Batch-1 calls/s (acting in the control loop)");
+    println!("| backend | GRU step (14 → 32) | actor 256×256 (46 → 8) |");
+    println!("|---|---|---|");
+    for (name, backend) in &backends {
+        let device = backend.device().unwrap();
+        let enc = EncoderConfig { hidden: 32 }.init(14, 0, &device);
+        let obs = vec![0.1f32; 14];
+        let mut h = enc.reset();
+        let gru = calls_per_s(|| h = enc.step(&obs, &h));
+        let td3 = Td3::new(Td3Config::default(), 46, ACT, 0, &device);
+        let state = vec![0.1f32; 46];
+        let mut sink = 0.0;
+        let actor = calls_per_s(|| sink += td3.act(&state)[0]);
+        std::hint::black_box(sink);
+        println!("| {name} | {gru:.0} | {actor:.0} |");
+    }
+}

@@ -1,0 +1,380 @@
+//! TD3 (Fujimoto et al., 2018): twin critics, clipped target-policy smoothing, a delayed actor
+//! and Polyak-averaged targets.
+//!
+//! The online networks live on the autodiff device; the targets and the acting policy are plain
+//! snapshots (`valid()`), so no graph is ever recorded through them. The whole TD target is
+//! computed on the plain device and lifted into the critic's graph as a constant.
+
+use std::path::Path;
+
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::prelude::*;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+
+use crate::polyak::polyak;
+use crate::{Actor, ActorConfig, Critic, CriticConfig, ModelError, host, matrix, seeded};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Td3Config {
+    /// Hidden layer sizes of the actor and of each critic.
+    pub hidden: Vec<usize>,
+    pub batch_size: usize,
+    /// Discount factor γ.
+    pub gamma: f64,
+    /// Polyak coefficient τ of the target updates.
+    pub tau: f64,
+    pub actor_lr: f64,
+    pub critic_lr: f64,
+    /// Standard deviation of the target-policy smoothing noise.
+    pub policy_noise: f64,
+    /// The smoothing noise is clipped to ±noise_clip.
+    pub noise_clip: f64,
+    /// The actor and the targets are updated once every `policy_delay` critic updates.
+    pub policy_delay: usize,
+    /// Adam's ε (PyTorch's default 1e-8; burn's is 1e-5).
+    pub adam_epsilon: f32,
+}
+
+impl Default for Td3Config {
+    fn default() -> Self {
+        Self {
+            hidden: vec![256, 256],
+            batch_size: 256,
+            gamma: 0.99,
+            tau: 0.005,
+            actor_lr: 3e-4,
+            critic_lr: 3e-4,
+            policy_noise: 0.2,
+            noise_clip: 0.5,
+            policy_delay: 2,
+            adam_epsilon: 1e-8,
+        }
+    }
+}
+
+impl Td3Config {
+    /// Checks every value; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = |name: &str, v: f64| if v.is_finite() && v > 0.0 { Ok(()) } else { Err(format!("td3.{name} must be a positive number, got {v}")) };
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return Err(format!("td3.hidden must list one or more non-zero layer sizes, got {:?}", self.hidden));
+        }
+        if self.batch_size == 0 {
+            return Err("td3.batch_size must be at least 1".into());
+        }
+        if !(self.gamma >= 0.0 && self.gamma < 1.0) {
+            return Err(format!("td3.gamma must be in [0, 1), got {}", self.gamma));
+        }
+        if !(self.tau > 0.0 && self.tau <= 1.0) {
+            return Err(format!("td3.tau must be in (0, 1], got {}", self.tau));
+        }
+        positive("actor_lr", self.actor_lr)?;
+        positive("critic_lr", self.critic_lr)?;
+        positive("adam_epsilon", self.adam_epsilon as f64)?;
+        if !(self.policy_noise >= 0.0 && self.noise_clip >= 0.0) {
+            return Err(format!("td3.policy_noise and td3.noise_clip must be ≥ 0, got {} and {}", self.policy_noise, self.noise_clip));
+        }
+        if self.policy_delay == 0 {
+            return Err("td3.policy_delay must be at least 1".into());
+        }
+        Ok(())
+    }
+}
+
+/// A minibatch on the host, row-major.
+#[derive(Clone, Debug, Default)]
+pub struct Batch {
+    pub len: usize,
+    pub obs: Vec<f32>,
+    pub act: Vec<f32>,
+    pub rew: Vec<f32>,
+    pub next_obs: Vec<f32>,
+    /// 1.0 where the episode terminated (no bootstrapping), else 0.0.
+    pub done: Vec<f32>,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct UpdateStats {
+    pub critic_loss: f32,
+    /// Set on the updates that also updated the actor.
+    pub actor_loss: Option<f32>,
+    pub q_mean: f32,
+}
+
+struct Nets {
+    actor: Actor,
+    critic: Critic,
+    actor_target: Actor,
+    critic_target: Critic,
+}
+
+pub struct Td3 {
+    config: Td3Config,
+    obs_dim: usize,
+    act_dim: usize,
+    nets: Option<Nets>,
+    policy: Actor,
+    actor_opt: ModuleOptimizer,
+    critic_opt: ModuleOptimizer,
+    device: Device,
+    rng: ChaCha8Rng,
+    updates: u64,
+}
+
+impl Td3 {
+    /// Networks initialised from `seed` on `device` (a plain device; training uses its autodiff
+    /// twin).
+    pub fn new(config: Td3Config, obs_dim: usize, act_dim: usize, seed: u64, device: &Device) -> Self {
+        let ad = device.clone().autodiff();
+        let (actor, critic) = seeded(
+            device,
+            seed,
+            || (ActorConfig { obs_dim, act_dim, hidden: config.hidden.clone() }.init(&ad), CriticConfig { obs_dim, act_dim, hidden: config.hidden.clone() }.init(&ad)),
+            |(a, c)| {
+                crate::touch(a);
+                crate::touch(c);
+            },
+        );
+        let adam = AdamConfig::new().with_epsilon(config.adam_epsilon);
+        let nets = Nets { actor_target: actor.valid(), critic_target: critic.valid(), actor, critic };
+        Self {
+            policy: nets.actor.valid(),
+            nets: Some(nets),
+            actor_opt: adam.init(),
+            critic_opt: adam.init(),
+            device: device.clone(),
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x7d3_5eed),
+            obs_dim,
+            act_dim,
+            config,
+            updates: 0,
+        }
+    }
+
+    pub fn config(&self) -> &Td3Config {
+        &self.config
+    }
+
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// A plain snapshot of the current actor, for acting (it can move to another thread).
+    pub fn policy(&self) -> Actor {
+        self.policy.clone()
+    }
+
+    /// The deterministic action for one observation.
+    pub fn act(&self, obs: &[f32]) -> Vec<f32> {
+        act(&self.policy, obs, &self.device)
+    }
+
+    fn nets(&self) -> &Nets {
+        self.nets.as_ref().expect("networks present between updates")
+    }
+
+    pub fn actor(&self) -> &Actor {
+        &self.nets().actor
+    }
+    pub fn critic(&self) -> &Critic {
+        &self.nets().critic
+    }
+    pub fn actor_target(&self) -> &Actor {
+        &self.nets().actor_target
+    }
+    pub fn critic_target(&self) -> &Critic {
+        &self.nets().critic_target
+    }
+
+    /// One TD3 update on a minibatch.
+    pub fn update(&mut self, b: &Batch) -> UpdateStats {
+        let (n, dev) = (b.len, &self.device);
+        let Nets { mut actor, mut critic, mut actor_target, mut critic_target } = self.nets.take().expect("networks present");
+        let obs = matrix(b.obs.clone(), n, self.obs_dim, dev);
+        let act = matrix(b.act.clone(), n, self.act_dim, dev);
+        let next_obs = matrix(b.next_obs.clone(), n, self.obs_dim, dev);
+
+        // The TD target, on the plain device: no graph is recorded.
+        let noise = Normal::new(0.0, self.config.policy_noise.max(1e-12)).expect("finite σ");
+        let noise: Vec<f32> = (0..n * self.act_dim).map(|_| if self.config.policy_noise > 0.0 { noise.sample(&mut self.rng) as f32 } else { 0.0 }).collect();
+        let next_act = smoothed_action(actor_target.forward(next_obs.clone()), matrix(noise, n, self.act_dim, dev), self.config.noise_clip);
+        let (tq1, tq2) = critic_target.forward(next_obs, next_act);
+        let y = td_target(matrix(b.rew.clone(), n, 1, dev), matrix(b.done.clone(), n, 1, dev), tq1, tq2, self.config.gamma);
+
+        // Critic: both Q networks regress on the same target; one backward pass.
+        let (obs_ad, act_ad, y_ad) = (obs.autodiff(), act.autodiff(), y.autodiff());
+        let (q1, q2) = critic.forward(obs_ad.clone(), act_ad);
+        let q_mean = host(q1.clone().without_autodiff().mean().reshape([1, 1]))[0];
+        let critic_loss = (q1 - y_ad.clone()).square().mean() + (q2 - y_ad).square().mean();
+        let critic_loss_value = host(critic_loss.clone().without_autodiff().reshape([1, 1]))[0];
+        let grads = GradientsParams::from_grads(critic_loss.backward(), &critic);
+        critic = self.critic_opt.step(self.config.critic_lr, critic, grads);
+
+        // Delayed actor, then all targets move towards the online networks.
+        let mut actor_loss_value = None;
+        if self.updates % self.config.policy_delay as u64 == 0 {
+            // Through a plain snapshot of the critic: the gradient reaches the action only.
+            let actor_loss = critic.valid().q1(obs_ad.clone(), actor.forward(obs_ad)).mean().neg();
+            actor_loss_value = Some(host(actor_loss.clone().without_autodiff().reshape([1, 1]))[0]);
+            let grads = GradientsParams::from_grads(actor_loss.backward(), &actor);
+            actor = self.actor_opt.step(self.config.actor_lr, actor, grads);
+            actor_target = polyak(actor_target, &actor, self.config.tau);
+            critic_target = polyak(critic_target, &critic, self.config.tau);
+            self.policy = actor.valid();
+        }
+        self.nets = Some(Nets { actor, critic, actor_target, critic_target });
+        self.updates += 1;
+        UpdateStats { critic_loss: critic_loss_value, actor_loss: actor_loss_value, q_mean }
+    }
+
+    /// Writes the actor, the critics and both targets as burnpack files into `dir`.
+    pub fn save(&self, dir: &Path) -> Result<(), ModelError> {
+        fn save<M: burn::module::Module>(module: &M, dir: &Path, name: &str) -> Result<(), ModelError> {
+            let path = dir.join(name);
+            module.clone().save_file(&path).map_err(|e| ModelError::Record { path: path.display().to_string(), msg: e.to_string() })
+        }
+        let nets = self.nets();
+        save(&nets.actor, dir, "actor.bpk")?;
+        save(&nets.critic, dir, "critic.bpk")?;
+        save(&nets.actor_target, dir, "actor_target.bpk")?;
+        save(&nets.critic_target, dir, "critic_target.bpk")
+    }
+
+    /// Loads what [`Td3::save`] wrote into networks of the same shape; on error nothing changes.
+    pub fn load(&mut self, dir: &Path) -> Result<(), ModelError> {
+        fn load<M: burn::module::Module>(module: &M, dir: &Path, name: &str) -> Result<M, ModelError> {
+            let path = dir.join(name);
+            module.clone().try_load_file(&path).map_err(|e| ModelError::Record { path: path.display().to_string(), msg: e.to_string() })
+        }
+        let nets = self.nets();
+        let loaded = Nets {
+            actor: load(&nets.actor, dir, "actor.bpk")?,
+            critic: load(&nets.critic, dir, "critic.bpk")?,
+            actor_target: load(&nets.actor_target, dir, "actor_target.bpk")?,
+            critic_target: load(&nets.critic_target, dir, "critic_target.bpk")?,
+        };
+        self.policy = loaded.actor.valid();
+        self.nets = Some(loaded);
+        Ok(())
+    }
+}
+
+/// The deterministic action of `actor` for one observation.
+pub fn act(actor: &Actor, obs: &[f32], device: &Device) -> Vec<f32> {
+    host(actor.forward(matrix(obs.to_vec(), 1, obs.len(), device)))
+}
+
+/// Target-policy smoothing: the target action plus noise clipped to ±clip, then clipped to the
+/// action range [-1, 1].
+pub fn smoothed_action(target_action: Tensor<2>, noise: Tensor<2>, clip: f64) -> Tensor<2> {
+    (target_action + noise.clamp(-clip, clip)).clamp(-1.0, 1.0)
+}
+
+/// y = r + γ·(1 − done)·min(Q1', Q2').
+pub fn td_target(rew: Tensor<2>, done: Tensor<2>, q1: Tensor<2>, q2: Tensor<2>, gamma: f64) -> Tensor<2> {
+    rew + done.neg().add_scalar(1.0).mul(q1.min_pair(q2)).mul_scalar(gamma)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::polyak::{any_grad, flat_params};
+
+    const OBS: usize = 6;
+    const ACT: usize = 2;
+
+    fn small() -> Td3Config {
+        Td3Config { hidden: vec![32, 32], batch_size: 16, ..Td3Config::default() }
+    }
+
+    fn batch(n: usize, salt: f32) -> Batch {
+        let f = |k: usize, d: usize| (0..k * d).map(|i| ((i as f32 + salt) * 0.731).sin()).collect::<Vec<f32>>();
+        Batch { len: n, obs: f(n, OBS), act: f(n, ACT), rew: f(n, 1), next_obs: f(n, OBS).iter().map(|v| v * 0.5).collect(), done: (0..n).map(|i| (i % 7 == 0) as u8 as f32).collect() }
+    }
+
+    fn t(v: &[f32], rows: usize) -> Tensor<2> {
+        matrix(v.to_vec(), rows, v.len() / rows, &Device::flex())
+    }
+
+    #[test]
+    fn smoothing_noise_is_clipped_and_the_action_stays_in_range() {
+        let a = t(&[0.0, 0.9, -0.9, 0.2], 1);
+        let noise = t(&[3.0, 0.3, -0.3, -0.1], 1);
+        let s = host(smoothed_action(a, noise, 0.5));
+        assert_eq!(s, vec![0.5, 1.0, -1.0, 0.1]);
+    }
+
+    #[test]
+    fn the_target_takes_the_smaller_twin_and_stops_at_terminals() {
+        let y = host(td_target(t(&[1.0, 1.0, 0.0], 3), t(&[0.0, 1.0, 0.0], 3), t(&[2.0, 5.0, -1.0], 3), t(&[3.0, 4.0, -2.0], 3), 0.5));
+        assert_eq!(y, vec![1.0 + 0.5 * 2.0, 1.0, 0.5 * -2.0]);
+    }
+
+    #[test]
+    fn the_actor_and_the_targets_move_only_every_policy_delay_updates() {
+        let mut td3 = Td3::new(Td3Config { policy_delay: 3, ..small() }, OBS, ACT, 1, &Device::flex());
+        for k in 0..7u64 {
+            let (actor, critic, at, ct) = (flat_params(td3.actor()), flat_params(td3.critic()), flat_params(td3.actor_target()), flat_params(td3.critic_target()));
+            let stats = td3.update(&batch(16, k as f32));
+            let delayed = k % 3 == 0;
+            assert_ne!(critic, flat_params(td3.critic()), "update {k}: the critic learns every update");
+            assert_eq!(delayed, actor != flat_params(td3.actor()), "update {k}: the actor learns every 3rd update only");
+            assert_eq!(delayed, at != flat_params(td3.actor_target()), "update {k}: actor target");
+            assert_eq!(delayed, ct != flat_params(td3.critic_target()), "update {k}: critic target");
+            assert_eq!(delayed, stats.actor_loss.is_some());
+            assert!(stats.critic_loss.is_finite());
+        }
+    }
+
+    #[test]
+    fn polyak_blends_by_tau_and_targets_never_get_gradients() {
+        let tau = 0.25;
+        let mut td3 = Td3::new(Td3Config { tau, ..small() }, OBS, ACT, 2, &Device::flex());
+        let (before, online_before) = (flat_params(td3.critic_target()), flat_params(td3.critic()));
+        assert_eq!(before, online_before, "targets start as copies");
+        td3.update(&batch(16, 0.0));
+        let (after, online) = (flat_params(td3.critic_target()), flat_params(td3.critic()));
+        for ((b, a), o) in before.iter().zip(&after).zip(&online) {
+            let want = (1.0 - tau as f32) * b + tau as f32 * o;
+            assert!((a - want).abs() < 1e-6, "target {a} != (1-τ)·{b} + τ·{o}");
+        }
+        assert!(!any_grad(td3.actor_target()) && !any_grad(td3.critic_target()), "targets are plain modules");
+        assert!(!any_grad(&td3.policy()), "the acting policy is plain");
+        assert!(any_grad(td3.actor()) && any_grad(td3.critic()), "online networks train");
+    }
+
+    #[test]
+    fn same_seed_same_updates() {
+        let run = |seed| {
+            let mut td3 = Td3::new(small(), OBS, ACT, seed, &Device::flex());
+            let losses: Vec<f32> = (0..5).map(|k| td3.update(&batch(16, k as f32)).critic_loss).collect();
+            (losses, td3.act(&[0.1; OBS]))
+        };
+        assert_eq!(run(5), run(5));
+        assert_ne!(run(5).1, run(6).1);
+    }
+
+    #[test]
+    fn a_checkpoint_round_trips() {
+        let dir = std::env::temp_dir().join(format!("quaid-td3-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut a = Td3::new(small(), OBS, ACT, 3, &Device::flex());
+        a.update(&batch(16, 1.0));
+        a.save(&dir).unwrap();
+        let mut b = Td3::new(small(), OBS, ACT, 4, &Device::flex());
+        b.load(&dir).unwrap();
+        assert_eq!(a.act(&[0.3; OBS]), b.act(&[0.3; OBS]));
+        assert_eq!(flat_params(a.critic_target()), flat_params(b.critic_target()));
+        let err = b.load(&dir.join("missing")).unwrap_err().to_string();
+        assert!(err.contains("missing") && err.contains("actor.bpk"), "{err}");
+        std::fs::remove_dir_all(dir).ok();
+    }
+}

@@ -1,0 +1,172 @@
+//! The trainer end to end: a real learning test on a small known task, and short runs on the twin
+//! (outputs, checkpoints, determinism, both schedules).
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::Result;
+use quaid_learner::env::{Agg, EpisodeKind, Environment, Step};
+use quaid_learner::{RobotEnv, TrainConfig, TrainOptions, train};
+use quaid_sim::Twin;
+
+/// A point mass on the plane that must reach the origin: x' = clip(x + 0.1·a), r = −|x'|.
+/// The optimal return from the test starts (radius 0.8) is about −2.9; standing still gives −24.
+struct Reach {
+    x: [f32; 2],
+    rng: u64,
+}
+
+impl Reach {
+    fn rand(&mut self) -> f32 {
+        self.rng ^= self.rng << 13;
+        self.rng ^= self.rng >> 7;
+        self.rng ^= self.rng << 17;
+        (self.rng >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
+    }
+}
+
+impl Environment for Reach {
+    fn obs_dim(&self) -> usize {
+        2
+    }
+    fn act_dim(&self) -> usize {
+        2
+    }
+    fn metrics(&self) -> &'static [(&'static str, Agg)] {
+        &[("distance", Agg::Mean)]
+    }
+    fn reset(&mut self, kind: EpisodeKind) -> Result<Vec<f32>> {
+        self.x = match kind {
+            EpisodeKind::Train { .. } => [self.rand(), self.rand()],
+            EpisodeKind::Test { offset_rad } => [0.8 * offset_rad.cos() as f32, 0.8 * offset_rad.sin() as f32],
+        };
+        Ok(self.x.to_vec())
+    }
+    fn step(&mut self, a: &[f32]) -> Result<Step> {
+        for (x, a) in self.x.iter_mut().zip(a) {
+            *x = (*x + 0.1 * a).clamp(-1.0, 1.0);
+        }
+        let d = self.x[0].hypot(self.x[1]);
+        Ok(Step { obs: self.x.to_vec(), reward: -d, terminal: false, truncated: false, metrics: vec![d as f64] })
+    }
+}
+
+fn out_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("quaid-test-{name}-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    dir
+}
+
+fn config(text: &str) -> TrainConfig {
+    TrainConfig::from_toml_str(text, "<test>").unwrap()
+}
+
+const SMALL: &str = r#"
+[run]
+episodes = 100
+episode_steps = 30
+warmup_steps = 300
+test_every = 20
+test_heading_offsets_deg = [0.0, 90.0, 180.0, 270.0]
+[encoder]
+hidden = 8
+[td3]
+hidden = [64, 64]
+batch_size = 64
+actor_lr = 1e-3
+critic_lr = 1e-3
+"#;
+
+#[test]
+fn r_td3_learns_to_reach_a_point() {
+    let config = config(SMALL);
+    let out = out_dir("reach");
+    let mut env = Reach { x: [0.0; 2], rng: 0x1234_5678 };
+    let summary = train(&config, &mut env, &out, &TrainOptions { steps: Some(3000), progress: false }).unwrap();
+    let first = std::fs::read_to_string(out.join("tests.csv")).unwrap();
+    let returns: Vec<f64> = first.lines().skip(1).map(|l| l.split(',').nth(1).unwrap().parse().unwrap()).collect();
+    let best = summary.best.unwrap().mean_return;
+    // A policy that has not learned drifts or stands: about −20 or worse.
+    assert!(best > -5.0, "R-TD3 did not learn the reaching task in 3000 steps: best test return {best:.2}, test returns {returns:?}");
+    assert!(summary.updates > 2000, "{} updates", summary.updates);
+    std::fs::remove_dir_all(out).ok();
+}
+
+const TWIN_SHORT: &str = r#"
+[run]
+episodes = 4
+episode_steps = 50
+warmup_steps = 100
+test_every = 2
+test_heading_offsets_deg = [0.0]
+replay_capacity = 1000
+[encoder]
+hidden = 8
+[td3]
+hidden = [32, 32]
+batch_size = 32
+"#;
+
+fn twin_run(config: &TrainConfig, name: &str) -> (PathBuf, quaid_learner::RunSummary) {
+    let mut twin_config = config.twin_config().unwrap();
+    twin_config.seed = config.seed;
+    let twin = Twin::from_config(twin_config).unwrap();
+    let mut env = RobotEnv::new(Box::new(twin), config, Duration::from_secs(1));
+    let out = out_dir(name);
+    let summary = train(config, &mut env, &out, &TrainOptions::default()).unwrap();
+    (out, summary)
+}
+
+#[test]
+fn a_short_run_on_the_twin_writes_logs_and_checkpoints_and_repeats_exactly() {
+    let config = config(TWIN_SHORT);
+    let (a, summary) = twin_run(&config, "twin-a");
+    assert_eq!(summary.steps, 200);
+    assert_eq!(summary.updates, 101, "one update per step after the warm-up");
+    let episodes = std::fs::read_to_string(a.join("episodes.csv")).unwrap();
+    let header = episodes.lines().next().unwrap();
+    assert_eq!(header, "kind,episode,start_step,steps,return,r_distance,r_yaw_change,r_yaw,r_roll,r_current,distance_m,yaw_error_abs_rad,interventions");
+    // Every step is learned from except the ones an intervention cut short (they end the episode).
+    let train_rows: Vec<Vec<f64>> = episodes.lines().filter(|l| l.starts_with("train")).map(|l| l.split(',').skip(1).map(|x| x.parse().unwrap()).collect()).collect();
+    let (steps, cut): (f64, f64) = train_rows.iter().fold((0.0, 0.0), |(s, c), r| (s + r[2], c + r[11]));
+    assert_eq!(steps - cut, 200.0, "{episodes}");
+    assert!(train_rows.len() >= 4);
+    assert_eq!(episodes.lines().filter(|l| l.starts_with("test")).count(), train_rows.len().div_ceil(2), "a test episode every 2 training episodes and at the end");
+    // Each row's return is the sum of its named reward terms.
+    for line in episodes.lines().skip(1) {
+        let v: Vec<f64> = line.split(',').skip(4).map(|x| x.parse().unwrap()).collect();
+        assert!((v[0] - v[1..6].iter().sum::<f64>()).abs() < 1e-3, "{line}");
+    }
+    let updates = std::fs::read_to_string(a.join("updates.csv")).unwrap();
+    assert_eq!(updates.lines().count(), 102);
+    for ck in ["best", "latest"] {
+        for f in ["actor.bpk", "critic.bpk", "actor_target.bpk", "critic_target.bpk", "encoder.bpk", "meta.json"] {
+            assert!(a.join("checkpoints").join(ck).join(f).is_file(), "checkpoints/{ck}/{f}");
+        }
+    }
+    let saved = TrainConfig::load(&a.join("config.toml")).unwrap();
+    assert_eq!(saved, config, "the resolved configuration is saved and loads back");
+    // Same seed, same run.
+    let (b, _) = twin_run(&config, "twin-b");
+    assert_eq!(episodes, std::fs::read_to_string(b.join("episodes.csv")).unwrap());
+    assert_eq!(updates, std::fs::read_to_string(b.join("updates.csv")).unwrap());
+    // Another seed, another run.
+    let (c, _) = twin_run(&TrainConfig { seed: 1, ..config.clone() }, "twin-c");
+    assert_ne!(episodes, std::fs::read_to_string(c.join("episodes.csv")).unwrap());
+    for d in [a, b, c] {
+        std::fs::remove_dir_all(d).ok();
+    }
+}
+
+#[test]
+fn the_concurrent_schedule_trains_without_stalling_the_control_loop() {
+    let mut config = config(TWIN_SHORT);
+    config.run.schedule = quaid_learner::config::Schedule::Concurrent;
+    let (out, summary) = twin_run(&config, "twin-concurrent");
+    assert_eq!(summary.steps, 200);
+    assert!(summary.updates > 0 && summary.updates <= 101, "{} updates", summary.updates);
+    for f in ["actor.bpk", "encoder.bpk", "meta.json"] {
+        assert!(out.join("checkpoints/best").join(f).is_file(), "{f}");
+    }
+    std::fs::remove_dir_all(out).ok();
+}
