@@ -6,6 +6,8 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use quaid_sim::report::{Summary, run_script};
 use quaid_sim::scripted::Script;
+use quaid_sim::device::{self, Clock};
+use quaid_sim::link::{LinkConfig, LinkKind, TlsSection};
 use quaid_sim::{Twin, TwinConfig};
 
 #[derive(Parser)]
@@ -19,6 +21,47 @@ struct Cli {
 enum Command {
     /// Run the twin in-process with a scripted command source and report what the body did.
     Sim(SimArgs),
+    /// Run the twin as a networked robot: the device side of robot/PROTOCOL.md over MQTT.
+    Twin(TwinArgs),
+}
+
+#[derive(clap::Args)]
+struct TwinArgs {
+    /// Broker URL: mqtt://HOST:PORT, or mqtts://HOST:PORT for TLS.
+    #[arg(long)]
+    broker: String,
+    /// Robot id ([a-z0-9_-]{1,32}); topics are quaid/ID/...
+    #[arg(long)]
+    robot: String,
+    /// Twin configuration TOML (its [device] section sets the watchdog, e-stop and network).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// lockstep: one control period per command (deterministic); realtime: the wall clock.
+    #[arg(long, value_enum, default_value_t = ClockArg::Lockstep)]
+    clock: ClockArg,
+    /// Seed (overrides the configuration's).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Broker user name.
+    #[arg(long)]
+    username: Option<String>,
+    /// Environment variable that holds the broker password.
+    #[arg(long, requires = "username")]
+    password_env: Option<String>,
+    /// CA certificate (PEM) for mqtts://; default: the system roots.
+    #[arg(long)]
+    ca: Option<PathBuf>,
+    /// Client certificate and key (PEM) for mutual TLS.
+    #[arg(long, requires = "key")]
+    cert: Option<PathBuf>,
+    #[arg(long, requires = "cert")]
+    key: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ClockArg {
+    Lockstep,
+    Realtime,
 }
 
 #[derive(clap::Args)]
@@ -54,7 +97,38 @@ enum Gait {
 fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Sim(args) => sim(args),
+        Command::Twin(args) => twin(args),
     }
+}
+
+fn twin(args: TwinArgs) -> Result<()> {
+    let mut config = match &args.config {
+        Some(path) => TwinConfig::load(path)?,
+        None => TwinConfig::default(),
+    };
+    if let Some(seed) = args.seed {
+        config.seed = seed;
+    }
+    let link = LinkConfig {
+        kind: LinkKind::Mqtt,
+        broker: args.broker,
+        robot: args.robot,
+        username: args.username,
+        password_env: args.password_env,
+        tls: TlsSection { ca: args.ca, cert: args.cert, key: args.key },
+        ..LinkConfig::default()
+    };
+    let broker = link.broker_config()?;
+    let clock = match args.clock {
+        ClockArg::Lockstep => Clock::Lockstep,
+        ClockArg::Realtime => Clock::Realtime,
+    };
+    let twin = Twin::from_config(config).context("building the twin")?;
+    eprintln!("quaid twin: robot `{}` on {} ({:?} clock); stop with Ctrl-C", link.robot, link.broker, clock);
+    // Runs until the process is stopped; the broker then publishes the last will (offline).
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    device::run(twin, &broker, &link.robot, clock, &stop)?;
+    Ok(())
 }
 
 fn sim(args: SimArgs) -> Result<()> {

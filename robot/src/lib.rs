@@ -4,21 +4,24 @@
 //! normalized command range to joint angles, the servo's datasheet physics) and the message types
 //! that cross the link (servo command, telemetry, motion-capture pose).
 //!
-//! Dependencies: serde, serde_json and toml only. This crate must not depend on any other crate of ours, nor
+//! Dependencies: serde, serde_json and toml only (plus rumqttc and rustls behind the `mqtt`
+//! feature, for the MQTT link in [`mqtt`]). This crate must not depend on any other crate of ours, nor
 //! on a physics engine or a learning library: firmware authors read it without the rest.
 
 mod config;
 mod error;
 mod link;
 mod msg;
+#[cfg(feature = "mqtt")]
+pub mod mqtt;
 pub mod wire;
 
 pub use config::{JointCalibration, RobotConfig, ServoSpec, resolve_relative};
 pub use error::RobotError;
 pub use link::{Inbound, Link, LinkError};
 pub use msg::{
-    ImuReading, Intervention, InterventionKind, LEG_NAMES, MocapPose, NUM_SERVOS, RangeReading, SCHEMA_VERSION, ServoCommand,
-    Telemetry,
+    CommandCounts, EStop, ImuReading, Intervention, InterventionKind, LEG_NAMES, MocapPose, NUM_SERVOS, RangeReading,
+    RejectCounts, RobotState, SCHEMA_VERSION, ServoCommand, Status, Telemetry, WatchdogState,
 };
 
 /// The shipped quadruped's URDF, embedded so that the default run needs no files on disk.

@@ -112,3 +112,84 @@ impl Intervention {
         self.t_us as f64 / 1e6
     }
 }
+
+/// Operator's emergency stop, retained on the `estop` topic.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct EStop {
+    pub seq: u64,
+    pub t_us: u64,
+    /// While true the robot applies no command and goes limp (or holds, as configured).
+    pub engaged: bool,
+}
+
+/// The robot's state as its retained `status` message reports it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RobotState {
+    Online,
+    Estopped,
+    /// Published by the broker as the robot's last will.
+    #[default]
+    Offline,
+}
+
+/// What the command watchdog is doing.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WatchdogState {
+    /// Commands arrive in time.
+    #[default]
+    Ok,
+    /// No fresh command within the timeout: the servos hold their last targets.
+    Hold,
+    /// No fresh command within the timeout: the servo pulses are off.
+    Limp,
+}
+
+/// Refused payloads on the command and e-stop topics, per kind (see `wire::RejectKind`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RejectCounts {
+    pub malformed: u64,
+    pub wrong_version: u64,
+    pub wrong_length: u64,
+    pub non_finite: u64,
+    pub out_of_range: u64,
+    pub too_large: u64,
+}
+
+/// What happened to the commands that passed the codec.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct CommandCounts {
+    /// Applied (reached the servos).
+    pub applied: u64,
+    /// Older than `stale_ms` by their `t_us`: dropped.
+    pub stale: u64,
+    /// `seq` not above the last applied one (duplicated or reordered): dropped.
+    pub out_of_order: u64,
+    /// Arrived while the e-stop was engaged: refused.
+    pub estopped: u64,
+    /// Times the watchdog tripped.
+    pub watchdog_trips: u64,
+}
+
+/// The robot's retained status (its last will is the same message with `state: offline`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct Status {
+    pub seq: u64,
+    pub t_us: u64,
+    pub state: RobotState,
+    #[serde(default)]
+    pub watchdog: WatchdogState,
+    #[serde(default)]
+    pub rejected: RejectCounts,
+    #[serde(default)]
+    pub commands: CommandCounts,
+}
+
+impl RejectCounts {
+    pub fn total(&self) -> u64 {
+        self.malformed + self.wrong_version + self.wrong_length + self.non_finite + self.out_of_range + self.too_large
+    }
+}

@@ -4,7 +4,7 @@
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-use crate::{Intervention, MocapPose, SCHEMA_VERSION, ServoCommand, Telemetry};
+use crate::{EStop, Intervention, MocapPose, RejectCounts, SCHEMA_VERSION, ServoCommand, Status, Telemetry};
 
 /// Largest payload any quaid message may have, bytes (the ESP32 firmware's receive buffer).
 pub const MAX_PAYLOAD_BYTES: usize = 1024;
@@ -27,6 +27,20 @@ pub enum RejectKind {
 pub struct Rejected {
     pub kind: RejectKind,
     pub detail: String,
+}
+
+impl RejectCounts {
+    /// Counts one refusal of `kind`.
+    pub fn count(&mut self, kind: RejectKind) {
+        *match kind {
+            RejectKind::TooLarge => &mut self.too_large,
+            RejectKind::Malformed => &mut self.malformed,
+            RejectKind::WrongVersion => &mut self.wrong_version,
+            RejectKind::WrongLength => &mut self.wrong_length,
+            RejectKind::NonFinite => &mut self.non_finite,
+            RejectKind::OutOfRange => &mut self.out_of_range,
+        } += 1;
+    }
 }
 
 fn reject(kind: RejectKind, detail: impl Into<String>) -> Rejected {
@@ -131,6 +145,18 @@ impl WireMessage for Intervention {
     fn check(&self) -> Result<(), Rejected> {
         all_finite("position_m", &self.position_m)?;
         all_finite("placed_at_m", &self.placed_at_m)
+    }
+}
+
+impl WireMessage for EStop {
+    fn check(&self) -> Result<(), Rejected> {
+        Ok(())
+    }
+}
+
+impl WireMessage for Status {
+    fn check(&self) -> Result<(), Rejected> {
+        Ok(())
     }
 }
 

@@ -27,6 +27,7 @@ pub struct TwinConfig {
     pub platform: PlatformConfig,
     pub domain_rand: DomainRandConfig,
     pub gait: GaitConfig,
+    pub device: DeviceConfig,
     /// Directory that relative paths in this configuration are resolved against.
     #[serde(skip)]
     pub base_dir: PathBuf,
@@ -171,6 +172,37 @@ pub struct GaitConfig {
     pub ramp_s: f32,
 }
 
+/// `quaid twin`: the twin as a networked robot (robot/PROTOCOL.md, "Robot-side safety").
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DeviceConfig {
+    pub watchdog_ms: u32,
+    pub watchdog: SafeMode,
+    pub estop: SafeMode,
+    pub stale_ms: u32,
+    pub status_period_ms: u32,
+    pub network: NetworkConfig,
+}
+
+/// What the servos do when commands stop (watchdog) or the e-stop is engaged.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SafeMode {
+    /// Keep holding the last targets.
+    Hold,
+    /// Servo pulses off.
+    Limp,
+}
+
+/// WiFi-like delivery of the device's messages (real-time clock only).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NetworkConfig {
+    pub latency_ms: f32,
+    pub jitter_ms: f32,
+    pub loss: f32,
+}
+
 impl Default for TwinConfig {
     fn default() -> Self {
         Self::from_toml_str("", "<builtin twin>", PathBuf::from("."))
@@ -286,6 +318,13 @@ impl TwinConfig {
         check("gait.knee_lift_rad", g.knee_lift_rad, 0.0, 3.0)?;
         check("gait.ramp_s", g.ramp_s, 0.0, 3600.0)?;
         check("gait.hip_lift_ratio", g.hip_lift_ratio, -3.0, 3.0)?;
+        let dv = &self.device;
+        check("device.watchdog_ms", dv.watchdog_ms as f32, 10.0, 60_000.0)?;
+        check("device.stale_ms", dv.stale_ms as f32, 1.0, 60_000.0)?;
+        check("device.status_period_ms", dv.status_period_ms as f32, 10.0, 60_000.0)?;
+        check("device.network.latency_ms", dv.network.latency_ms, 0.0, 10_000.0)?;
+        check("device.network.jitter_ms", dv.network.jitter_ms, 0.0, 10_000.0)?;
+        check("device.network.loss", dv.network.loss, 0.0, 1.0)?;
         Ok(())
     }
 

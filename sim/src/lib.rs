@@ -9,6 +9,8 @@
 //! learner or the models: the twin cannot know who drives it.
 
 mod config;
+pub mod device;
+pub mod link;
 mod error;
 mod mocap;
 pub mod report;
@@ -19,8 +21,8 @@ mod twin;
 mod world;
 
 pub use config::{
-    DEFAULT_TWIN_CONFIG, DomainRandConfig, FrictionModelName, GaitConfig, ImuConfig, MocapConfig, PhysicsConfig, PlatformConfig,
-    RangeConfig, ResetPlacement, ResetYaw, RobotSection, ServoLinkConfig, TwinConfig,
+    DEFAULT_TWIN_CONFIG, DeviceConfig, DomainRandConfig, FrictionModelName, GaitConfig, ImuConfig, MocapConfig, PhysicsConfig, PlatformConfig,
+    NetworkConfig, RangeConfig, ResetPlacement, ResetYaw, RobotSection, SafeMode, ServoLinkConfig, TwinConfig,
 };
 pub use error::SimError;
 pub use quaid_robot::{Intervention, InterventionKind};

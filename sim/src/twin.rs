@@ -90,6 +90,8 @@ pub struct Twin {
     stats: TwinStats,
     stand_rad: [f32; NUM_SERVOS],
     nominal_height_m: f32,
+    /// Servo pulses off: the motors apply no torque (e-stop or watchdog).
+    limp: bool,
 }
 
 fn stream(seed: u64, id: u64) -> ChaCha8Rng {
@@ -194,6 +196,7 @@ impl Twin {
             stats: TwinStats::default(),
             stand_rad,
             nominal_height_m,
+            limp: false,
         })
     }
 
@@ -242,6 +245,22 @@ impl Twin {
         Ok(())
     }
 
+    /// Turns the servo pulses off (`true`: the motors apply no torque, the gears backdrive) or
+    /// back on (`false`: each servo starts again from where its joint is, towards its target).
+    pub fn set_limp(&mut self, limp: bool) {
+        if self.limp && !limp {
+            let states = self.world.joint_states();
+            for (i, servo) in self.servos.iter_mut().enumerate() {
+                servo.rest_at(states[i].0 - self.trim_error_rad[i]);
+            }
+        }
+        self.limp = limp;
+    }
+
+    pub fn is_limp(&self) -> bool {
+        self.limp
+    }
+
     /// Advances one control period and returns what the robot and the mocap system published.
     pub fn advance(&mut self) -> StepOutput {
         let substeps = self.config.physics.substeps();
@@ -251,6 +270,11 @@ impl Twin {
             self.apply_due_commands();
             let states = self.world.joint_states();
             for (i, servo) in self.servos.iter_mut().enumerate() {
+                if self.limp {
+                    self.world.drive(i, 0.0, 0.0, 0.0, 0.0, 0.0);
+                    current_sum[i] += servo.params.idle_current_a;
+                    continue;
+                }
                 let (setpoint, rate) = servo.advance(dt);
                 let p = &servo.params;
                 let trim = self.trim_error_rad[i];

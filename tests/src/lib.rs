@@ -1,5 +1,7 @@
 //! Shared helpers for the cross-crate tests in `tests/tests/`.
 
+pub mod broker;
+
 use quaid_robot::ServoCommand;
 use quaid_sim::{StepOutput, Twin, TwinConfig};
 
@@ -21,4 +23,104 @@ pub fn mean_std(xs: &[f64]) -> (f64, f64) {
     let mean = xs.iter().sum::<f64>() / n;
     let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
     (mean, var.sqrt())
+}
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use quaid_robot::mqtt::{BrokerConfig, Endpoint, QoS, Topics};
+use quaid_robot::wire::WireMessage;
+use quaid_robot::{LinkError, Status, Telemetry};
+use quaid_sim::device::{self, Clock, DeviceReport};
+use quaid_sim::scripted::Script;
+
+/// `quaid twin` in a thread of this process.
+pub struct DeviceThread {
+    stop: Arc<AtomicBool>,
+    handle: Option<JoinHandle<Result<DeviceReport, LinkError>>>,
+}
+
+impl DeviceThread {
+    /// Starts the device for `robot` and waits until its retained status says it is up.
+    pub fn start(broker: &broker::Broker, robot: &str, config: TwinConfig, clock: Clock) -> Self {
+        let stop = Arc::new(AtomicBool::new(false));
+        let (cfg, id, flag) = (broker.config("robot"), robot.to_string(), stop.clone());
+        let handle = std::thread::spawn(move || {
+            let twin = Twin::from_config(config).map_err(|e| LinkError::Down(e.to_string()))?;
+            device::run(twin, &cfg, &id, clock, &flag)
+        });
+        let mut observer = Observer::connect(&broker.config("observer"), robot, "test-ready");
+        observer.status_until(Duration::from_secs(10), |s| s.state != quaid_robot::RobotState::Offline);
+        Self { stop, handle: Some(handle) }
+    }
+
+    /// Stops the device and returns its report.
+    pub fn stop(mut self) -> DeviceReport {
+        self.stop.store(true, Ordering::Relaxed);
+        let handle = self.handle.take().expect("running");
+        handle.join().expect("the device thread does not panic").expect("the device ran")
+    }
+}
+
+impl Drop for DeviceThread {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+    }
+}
+
+/// A read-only client of a robot's status and telemetry (its own client id).
+pub struct Observer {
+    pub endpoint: Endpoint,
+    topics: Topics,
+    pub status: Option<Status>,
+    pub telemetry: Vec<(Instant, Telemetry)>,
+}
+
+impl Observer {
+    pub fn connect(config: &BrokerConfig, robot: &str, client_id: &str) -> Self {
+        let topics = Topics::new(robot);
+        let subs = [(topics.status.as_str(), QoS::AtLeastOnce), (topics.telemetry.as_str(), QoS::AtMostOnce)];
+        let endpoint = Endpoint::connect(config, client_id, &subs, None).expect("observer connects");
+        Self { endpoint, topics, status: None, telemetry: Vec::new() }
+    }
+
+    /// Reads until a status satisfies `until` (panics with the last one seen after `timeout`).
+    pub fn status_until(&mut self, timeout: Duration, until: impl Fn(&Status) -> bool) -> Status {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(s) = self.status.filter(|s| until(s)) {
+                return s;
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            assert!(!left.is_zero(), "no matching status within {timeout:?}; last seen: {:?}", self.status);
+            self.read(left.min(Duration::from_millis(50)));
+        }
+    }
+
+    /// Reads for up to `timeout`, filing status and telemetry.
+    pub fn read(&mut self, timeout: Duration) {
+        if let Some(m) = self.endpoint.recv_timeout(timeout) {
+            if m.topic == self.topics.status {
+                self.status = Some(Status::decode(&m.payload).expect("the robot's status decodes"));
+            } else if m.topic == self.topics.telemetry {
+                self.telemetry.push((Instant::now(), Telemetry::decode(&m.payload).expect("telemetry decodes")));
+            }
+        }
+    }
+}
+
+/// `n` commands of the configuration's scripted trot, one per control period (seq from 1,
+/// `t_us` = the command's time on the twin's clock).
+pub fn trot_commands(config: &TwinConfig, n: usize) -> Vec<ServoCommand> {
+    let twin = Twin::from_config(config.clone()).expect("twin");
+    let script = Script::Trot(config.gait.clone());
+    let period = twin.control_period_s();
+    (0..n)
+        .map(|k| {
+            let t = k as f64 * period;
+            ServoCommand { seq: k as u64 + 1, t_us: (t * 1e6) as u64, targets: script.targets(t, &twin.robot().config.joints) }
+        })
+        .collect()
 }

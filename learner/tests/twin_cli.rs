@@ -1,0 +1,100 @@
+//! `quaid twin`, the binary, as a robot on a real Mosquitto: the same streams as the in-process
+//! twin, a last will that announces its death, and bad input logged once per kind.
+
+use std::io::Read;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use quaid_robot::mqtt::{Endpoint, MqttLink, QoS, Topics};
+use quaid_robot::{Link, LinkError, RobotState, ServoCommand};
+use quaid_sim::Twin;
+use quaid_tests::broker::{Broker, password};
+use quaid_tests::{Observer, trot_commands, twin_config};
+
+const WAIT: Duration = Duration::from_secs(5);
+
+/// Starts `quaid twin` (lockstep, seed 3) and waits for its retained status.
+fn spawn_twin(broker: &Broker, robot: &str) -> Child {
+    let child = Command::new(env!("CARGO_BIN_EXE_quaid"))
+        .args(["twin", "--broker", &broker.url(), "--robot", robot, "--seed", "3"])
+        .args(["--username", "robot", "--password-env", "QUAID_TEST_PW"])
+        .env("QUAID_TEST_PW", password("robot"))
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("quaid twin starts");
+    Observer::connect(&broker.config("observer"), robot, "test-up").status_until(WAIT, |s| s.state == RobotState::Online);
+    child
+}
+
+#[test]
+fn the_twin_binary_streams_what_the_in_process_twin_does_and_its_last_will_says_offline() {
+    let broker = Broker::start();
+    let mut child = spawn_twin(&broker, "bin-0");
+    let config = twin_config("seed = 3");
+    let commands = trot_commands(&config, 100);
+    let mut twin = Twin::from_config(config).unwrap();
+    let mut link = MqttLink::connect(&broker.config("trainer"), "bin-0").unwrap();
+    for cmd in &commands {
+        twin.send(cmd).unwrap();
+        let expected = twin.next(WAIT).unwrap();
+        link.send(cmd).unwrap();
+        let got = link.next(WAIT).unwrap();
+        assert_eq!(got, expected, "step {}", cmd.seq);
+    }
+
+    // Killed without a goodbye: the broker publishes the last will, and the link says so.
+    let mut observer = Observer::connect(&broker.config("observer"), "bin-0", "test-lwt");
+    observer.status_until(WAIT, |s| s.state == RobotState::Online);
+    let killed = Instant::now();
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let status = observer.status_until(WAIT, |s| s.state == RobotState::Offline);
+    eprintln!("offline announced {:?} after the kill", killed.elapsed());
+    assert_eq!(status.seq, 0, "the last will itself");
+    // A client that subscribes later still sees it (retained).
+    Observer::connect(&broker.config("observer"), "bin-0", "test-late").status_until(WAIT, |s| s.state == RobotState::Offline);
+    match link.next(Duration::from_millis(500)) {
+        Err(LinkError::Down(why)) => assert!(why.contains("offline"), "{why}"),
+        other => panic!("expected the link to report the robot offline, got {other:?}"),
+    }
+}
+
+#[test]
+fn the_twin_binary_logs_each_kind_of_bad_input_once() {
+    let broker = Broker::start();
+    let mut child = spawn_twin(&broker, "log-0");
+    let topics = Topics::new("log-0");
+    let mut raw = Endpoint::connect(&broker.config("trainer"), "test-raw", &[], None).unwrap();
+    let bad: [&[u8]; 6] = [
+        b"{not json",
+        br#"{"v":3,"seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#,
+        br#"{"v":1,"seq":1,"t_us":0,"targets":[0,0,0]}"#,
+        br#"{"v":1,"seq":1,"t_us":0,"targets":[0,0,0,1e39,0,0,0,0]}"#,
+        br#"{"v":1,"seq":1,"t_us":0,"targets":[0,0,0,-7,0,0,0,0]}"#,
+        &[b'x'; 5000],
+    ];
+    for _ in 0..3 {
+        for payload in bad {
+            raw.publish(&topics.cmd, QoS::AtMostOnce, false, payload.to_vec()).unwrap();
+        }
+    }
+    let mut observer = Observer::connect(&broker.config("observer"), "log-0", "test-log");
+    let status = observer.status_until(WAIT, |s| s.rejected.total() == 18);
+    for count in [status.rejected.malformed, status.rejected.wrong_version, status.rejected.wrong_length] {
+        assert_eq!(count, 3);
+    }
+    assert_eq!((status.rejected.non_finite, status.rejected.out_of_range, status.rejected.too_large), (3, 3, 3));
+    // Still serving.
+    let mut link = MqttLink::connect(&broker.config("trainer"), "log-0").unwrap();
+    link.send(&ServoCommand { seq: 1, t_us: 0, targets: [0.0; 8] }).unwrap();
+    assert_eq!(link.wait_ack(1, WAIT).unwrap().telemetry.last_cmd_seq, 1);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let mut stderr = String::new();
+    child.stderr.take().unwrap().read_to_string(&mut stderr).unwrap();
+    let logged: Vec<&str> = stderr.lines().filter(|l| l.contains("refused a payload")).collect();
+    assert_eq!(logged.len(), 6, "one line per kind:\n{stderr}");
+    for kind in ["TooLarge", "Malformed", "WrongVersion", "WrongLength", "NonFinite", "OutOfRange"] {
+        assert!(logged.iter().any(|l| l.contains(kind)), "{kind} not logged:\n{stderr}");
+    }
+}

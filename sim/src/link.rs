@@ -1,0 +1,207 @@
+//! The switch between links: one `[link]` section picks the in-process twin (the default, no
+//! broker needed) or MQTT (to `quaid twin` or to the hardware). Everything above the link is the
+//! same code.
+//!
+//! ```toml
+//! [link]
+//! kind = "mqtt"                       # or "in_process"
+//! broker = "mqtts://broker.lab:8883"  # mqtt:// for plain TCP
+//! robot = "quaid1"
+//! username = "trainer"
+//! password_env = "QUAID_MQTT_PASSWORD" # or password = "..."
+//! [link.tls]                          # mqtts:// only; without ca the system roots are used
+//! ca = "ca.crt"
+//! ```
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use quaid_robot::Link;
+use quaid_robot::mqtt::{BrokerConfig, MqttLink, TlsFiles, check_robot_id, parse_url};
+use serde::{Deserialize, Serialize};
+
+use crate::{SimError, Twin, TwinConfig};
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LinkKind {
+    /// The twin in this process, in lockstep.
+    #[default]
+    InProcess,
+    /// A robot (hardware or `quaid twin`) through an MQTT broker.
+    Mqtt,
+}
+
+/// The `[link]` section.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinkConfig {
+    #[serde(default)]
+    pub kind: LinkKind,
+    #[serde(default = "default_broker")]
+    pub broker: String,
+    /// Robot id, `[a-z0-9_-]{1,32}` (required for mqtt).
+    #[serde(default)]
+    pub robot: String,
+    pub username: Option<String>,
+    pub password: Option<String>,
+    /// Name of an environment variable holding the password (keeps it out of the file).
+    pub password_env: Option<String>,
+    #[serde(default)]
+    pub tls: TlsSection,
+    #[serde(default = "default_connect_timeout_ms")]
+    pub connect_timeout_ms: u64,
+    /// How long the trainer waits for a telemetry sample before calling the robot lost.
+    #[serde(default = "default_telemetry_timeout_ms")]
+    pub telemetry_timeout_ms: u64,
+    /// Bounded queue capacity (inbound messages, outbound requests).
+    #[serde(default = "default_queue")]
+    pub queue: usize,
+    /// Directory that the TLS paths resolve against.
+    #[serde(skip)]
+    pub base_dir: PathBuf,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TlsSection {
+    pub ca: Option<PathBuf>,
+    pub cert: Option<PathBuf>,
+    pub key: Option<PathBuf>,
+}
+
+fn default_broker() -> String {
+    "mqtt://127.0.0.1:1883".into()
+}
+fn default_connect_timeout_ms() -> u64 {
+    5000
+}
+fn default_telemetry_timeout_ms() -> u64 {
+    1000
+}
+fn default_queue() -> usize {
+    1024
+}
+
+impl Default for LinkConfig {
+    fn default() -> Self {
+        Self::from_toml_str("", "<default>", ".".into()).unwrap_or_else(|e| panic!("the default link configuration is invalid: {e}"))
+    }
+}
+
+impl LinkConfig {
+    /// Reads the `[link]` table of a TOML document (other tables are left to their owners;
+    /// no `[link]` means in-process).
+    pub fn from_toml_str(text: &str, origin: &str, base_dir: PathBuf) -> Result<Self, SimError> {
+        let err = |message: String| SimError::LinkConfig { origin: origin.to_string(), message };
+        let mut table = text.parse::<toml::Table>().map_err(|e| err(e.to_string()))?;
+        let link = table.remove("link").unwrap_or_else(|| toml::Value::Table(toml::Table::new()));
+        let mut config: Self = link.try_into().map_err(|e: toml::de::Error| err(format!("[link]: {e}")))?;
+        config.base_dir = base_dir;
+        config.broker_config().map_err(|e| match e {
+            SimError::LinkConfig { message, .. } => err(message),
+            other => other,
+        })?;
+        Ok(config)
+    }
+
+    /// Reads a file's `[link]` section; relative TLS paths resolve against its directory.
+    pub fn load(path: &Path) -> Result<Self, SimError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| SimError::Io { what: "link configuration", path: path.to_path_buf(), source })?;
+        let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        Self::from_toml_str(&text, &path.display().to_string(), dir)
+    }
+
+    /// The broker settings, checked: URL, robot id, credentials, TLS files.
+    pub fn broker_config(&self) -> Result<BrokerConfig, SimError> {
+        let err = |message: String| SimError::LinkConfig { origin: "[link]".into(), message };
+        let url = parse_url(&self.broker).map_err(|m| err(format!("broker: {m}")))?;
+        if self.kind == LinkKind::InProcess {
+            return Ok(BrokerConfig::new(&self.broker));
+        }
+        check_robot_id(&self.robot).map_err(|m| err(format!("robot: {m} (kind = \"mqtt\" needs the robot's id)")))?;
+        let password = match (&self.password, &self.password_env) {
+            (Some(_), Some(_)) => return Err(err("give either password or password_env, not both".into())),
+            (Some(p), None) => Some(p.clone()),
+            (None, Some(var)) => {
+                Some(std::env::var(var).map_err(|_| err(format!("password_env: the environment variable {var} is not set")))?)
+            }
+            (None, None) => None,
+        };
+        if password.is_some() && self.username.is_none() {
+            return Err(err("a password needs a username".into()));
+        }
+        let has_tls = self.tls != TlsSection::default();
+        if has_tls && !url.tls {
+            return Err(err(format!("[link.tls] is set but the broker URL `{}` is not mqtts://", self.broker)));
+        }
+        if self.tls.cert.is_some() != self.tls.key.is_some() {
+            return Err(err("[link.tls]: cert and key go together (client authentication)".into()));
+        }
+        let resolve = |p: &Option<PathBuf>| p.as_ref().map(|p| quaid_robot::resolve_relative(&self.base_dir, &p.to_string_lossy()));
+        if !(1..=60_000).contains(&self.connect_timeout_ms) || !(1..=60_000).contains(&self.telemetry_timeout_ms) {
+            return Err(err("connect_timeout_ms and telemetry_timeout_ms must be in 1..=60000".into()));
+        }
+        if !(1..=1_000_000).contains(&self.queue) {
+            return Err(err(format!("queue = {} must be in 1..=1000000", self.queue)));
+        }
+        Ok(BrokerConfig {
+            url: self.broker.clone(),
+            username: self.username.clone(),
+            password,
+            tls: TlsFiles { ca: resolve(&self.tls.ca), cert: resolve(&self.tls.cert), key: resolve(&self.tls.key) },
+            connect_timeout: Duration::from_millis(self.connect_timeout_ms),
+            queue: self.queue,
+        })
+    }
+
+    pub fn telemetry_timeout(&self) -> Duration {
+        Duration::from_millis(self.telemetry_timeout_ms)
+    }
+}
+
+/// Opens the link the configuration picks: the in-process twin built from `twin`, or an MQTT
+/// connection to the robot (then `twin` is not used: the robot is wherever the broker says).
+pub fn open_link(link: &LinkConfig, twin: TwinConfig) -> Result<Box<dyn Link + Send>, SimError> {
+    match link.kind {
+        LinkKind::InProcess => Ok(Box::new(Twin::from_config(twin)?)),
+        LinkKind::Mqtt => Ok(Box::new(MqttLink::connect(&link.broker_config()?, &link.robot)?)),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<LinkConfig, String> {
+        LinkConfig::from_toml_str(text, "t", ".".into()).map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn defaults_to_the_in_process_twin() {
+        assert_eq!(parse("").unwrap().kind, LinkKind::InProcess);
+        assert_eq!(parse("[gait]\nfrequency_hz = 2.0").unwrap().kind, LinkKind::InProcess);
+    }
+
+    #[test]
+    fn mqtt_settings_are_checked_with_clear_errors() {
+        let ok = parse("[link]\nkind = \"mqtt\"\nbroker = \"mqtt://10.0.0.2:18830\"\nrobot = \"twin-0\"\nusername = \"u\"\npassword = \"p\"").unwrap();
+        let b = ok.broker_config().unwrap();
+        assert_eq!((b.username.as_deref(), b.password.as_deref()), (Some("u"), Some("p")));
+        for (text, needle) in [
+            ("[link]\nkind = \"mqtt\"\nbroker = \"http://x:1\"\nrobot = \"r\"", "mqtt:// or mqtts://"),
+            ("[link]\nkind = \"mqtt\"\nbroker = \"mqtt://x:99999\"\nrobot = \"r\"", "port"),
+            ("[link]\nkind = \"mqtt\"\nbroker = \"mqtt://x:1\"", "robot id"),
+            ("[link]\nkind = \"mqtt\"\nrobot = \"Big Robot\"", "robot id"),
+            ("[link]\nkind = \"mqtt\"\nrobot = \"r\"\npassword = \"p\"", "needs a username"),
+            ("[link]\nkind = \"mqtt\"\nrobot = \"r\"\nusername = \"u\"\npassword_env = \"QUAID_TEST_SURELY_UNSET\"", "QUAID_TEST_SURELY_UNSET"),
+            ("[link]\nkind = \"mqtt\"\nrobot = \"r\"\n[link.tls]\nca = \"ca.pem\"", "not mqtts://"),
+            ("[link]\nkind = \"mqtts\"", "kind"),
+            ("[link]\nbrokr = \"mqtt://x:1\"", "brokr"),
+        ] {
+            let e = parse(text).unwrap_err();
+            assert!(e.contains(needle), "{text}: {e}");
+        }
+    }
+}

@@ -1,0 +1,152 @@
+//! A private Eclipse Mosquitto for one test: its own port, password file and ACL; killed on drop.
+//!
+//! Users (password = user name + "-pw"): `robot` and `trainer` have the protocol's rights on
+//! `quaid/#`; `observer` may read everything and write nothing.
+
+use std::net::{TcpListener, TcpStream};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use quaid_robot::mqtt::BrokerConfig;
+
+const ACL: &str = "\
+user robot
+topic read quaid/+/cmd
+topic read quaid/+/estop
+topic write quaid/+/telemetry
+topic write quaid/+/mocap
+topic write quaid/+/event
+topic readwrite quaid/+/status
+
+user trainer
+topic write quaid/+/cmd
+topic readwrite quaid/+/estop
+topic read quaid/+/telemetry
+topic read quaid/+/mocap
+topic read quaid/+/event
+topic read quaid/+/status
+
+user observer
+topic read quaid/#
+";
+
+pub const USERS: [&str; 3] = ["robot", "trainer", "observer"];
+
+pub fn password(user: &str) -> String {
+    format!("{user}-pw")
+}
+
+pub struct Broker {
+    pub port: u16,
+    pub dir: PathBuf,
+    mosquitto: PathBuf,
+    child: Child,
+}
+
+fn require(tool: &str) -> PathBuf {
+    for dir in std::env::var("PATH").unwrap_or_default().split(':').chain(["/usr/sbin", "/usr/bin"]) {
+        let path = PathBuf::from(dir).join(tool);
+        if path.is_file() {
+            return path;
+        }
+    }
+    panic!("`{tool}` is not installed: the MQTT tests need Eclipse Mosquitto (apt-get install -y mosquitto mosquitto-clients)");
+}
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("a free local port").port()
+}
+
+impl Broker {
+    /// Starts mosquitto on a free loopback port and waits until it accepts connections.
+    pub fn start() -> Self {
+        let mosquitto = require("mosquitto");
+        let passwd = require("mosquitto_passwd");
+        let port = free_port();
+        let dir = std::env::temp_dir().join(format!("quaid-mosquitto-{}-{port}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("broker directory");
+        let pw = dir.join("passwords");
+        let acl = dir.join("acl");
+        std::fs::write(&acl, ACL).expect("acl file");
+        for (i, user) in USERS.iter().enumerate() {
+            let mut cmd = Command::new(&passwd);
+            cmd.arg("-b");
+            if i == 0 {
+                cmd.arg("-c");
+            }
+            let status = cmd.arg(&pw).arg(user).arg(password(user)).stderr(Stdio::null()).status().expect("mosquitto_passwd runs");
+            assert!(status.success(), "mosquitto_passwd failed for {user}");
+        }
+        // As root, mosquitto drops to the `mosquitto` user before reading these files.
+        if is_root() {
+            let _ = Command::new("chown").arg("mosquitto:").arg(&pw).arg(&acl).status();
+            let _ = Command::new("chmod").arg("a+rx").arg(&dir).status();
+        }
+        let conf = dir.join("mosquitto.conf");
+        std::fs::write(
+            &conf,
+            format!(
+                "listener {port} 127.0.0.1\nallow_anonymous false\npassword_file {}\nacl_file {}\npersistence false\nlog_dest file {}\n",
+                pw.display(),
+                acl.display(),
+                dir.join("mosquitto.log").display()
+            ),
+        )
+        .expect("broker config");
+        if is_root() {
+            let _ = Command::new("touch").arg(dir.join("mosquitto.log")).status();
+            let _ = Command::new("chown").arg("mosquitto:").arg(dir.join("mosquitto.log")).status();
+        }
+        let child = spawn(&mosquitto, &dir);
+        let mut broker = Self { port, dir, mosquitto, child };
+        broker.wait_listening();
+        broker
+    }
+
+    /// Kills the broker and starts it again on the same port: every session is lost.
+    pub fn restart(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        self.child = spawn(&self.mosquitto, &self.dir);
+        self.wait_listening();
+    }
+
+    fn wait_listening(&mut self) {
+        let port = self.port;
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while TcpStream::connect(("127.0.0.1", port)).is_err() {
+            if let Ok(Some(status)) = self.child.try_wait() {
+                let log = std::fs::read_to_string(self.dir.join("mosquitto.log")).unwrap_or_default();
+                panic!("mosquitto exited ({status}) on port {port}: {log}");
+            }
+            assert!(Instant::now() < deadline, "mosquitto did not listen on port {port} within 10 s");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    pub fn url(&self) -> String {
+        format!("mqtt://127.0.0.1:{}", self.port)
+    }
+
+    /// Broker settings for `user` with the right password.
+    pub fn config(&self, user: &str) -> BrokerConfig {
+        BrokerConfig::new(self.url()).with_credentials(user, &password(user))
+    }
+}
+
+impl Drop for Broker {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+fn spawn(mosquitto: &PathBuf, dir: &std::path::Path) -> Child {
+    Command::new(mosquitto).arg("-c").arg(dir.join("mosquitto.conf")).stdout(Stdio::null()).stderr(Stdio::null()).spawn().expect("mosquitto starts")
+}
+
+fn is_root() -> bool {
+    Command::new("id").arg("-u").output().is_ok_and(|o| o.stdout.starts_with(b"0\n"))
+}

@@ -1,0 +1,330 @@
+//! The MQTT link and the twin as a device, through a real Mosquitto (each test starts its own,
+//! with a password file and an ACL; see `quaid_tests::broker`). Mosquitto must be installed.
+
+use std::time::{Duration, Instant};
+
+use quaid_robot::mqtt::{BrokerConfig, Endpoint, MqttLink, QoS, Topics};
+use quaid_robot::wire::{MAX_PAYLOAD_BYTES, RejectKind, WireMessage};
+use quaid_robot::{Inbound, Link, LinkError, RejectCounts, RobotState, ServoCommand, WatchdogState};
+use quaid_sim::device::Clock;
+use quaid_sim::link::{LinkConfig, LinkKind, open_link};
+use quaid_tests::broker::{Broker, password};
+use quaid_tests::{DeviceThread, Observer, trot_commands, twin_config};
+
+const WAIT: Duration = Duration::from_secs(5);
+
+fn mqtt_link_config(broker: &Broker, robot: &str, user: &str) -> LinkConfig {
+    LinkConfig {
+        kind: LinkKind::Mqtt,
+        broker: broker.url(),
+        robot: robot.into(),
+        username: Some(user.into()),
+        password: Some(password(user)),
+        ..LinkConfig::default()
+    }
+}
+
+fn episode(link: &mut dyn Link, commands: &[ServoCommand]) -> Vec<Inbound> {
+    commands
+        .iter()
+        .map(|cmd| {
+            link.send(cmd).expect("send");
+            let inbound = link.next(WAIT).expect("telemetry");
+            assert_eq!(inbound.telemetry.last_cmd_seq, cmd.seq, "lockstep: each sample acknowledges its command");
+            inbound
+        })
+        .collect()
+}
+
+#[test]
+fn lockstep_over_mosquitto_matches_the_in_process_twin() {
+    let broker = Broker::start();
+    // Noise, latency and mocap dropouts on: the streams must still match bit for bit.
+    let config = twin_config("seed = 7\n[mocap]\ndropout_probability = 0.2\n[servo_link]\njitter_s = 0.01");
+    let commands = trot_commands(&config, 100);
+    let in_process = episode(&mut *open_link(&LinkConfig::default(), config.clone()).unwrap(), &commands);
+    let device = DeviceThread::start(&broker, "twin-0", config.clone(), Clock::Lockstep);
+    let over_mqtt = episode(&mut *open_link(&mqtt_link_config(&broker, "twin-0", "trainer"), config).unwrap(), &commands);
+    let report = device.stop();
+    assert_eq!(report.status.commands.applied, 100);
+    let mocap_frames: usize = in_process.iter().map(|i| i.mocap.len()).sum();
+    assert!(mocap_frames > 400, "{mocap_frames} mocap frames in 5 s at 120 Hz with 20 % dropped");
+    for (k, (a, b)) in in_process.iter().zip(&over_mqtt).enumerate() {
+        assert_eq!(a.telemetry, b.telemetry, "telemetry of step {k}");
+        assert_eq!(a.mocap, b.mocap, "mocap of step {k}");
+        assert_eq!(a.events, b.events, "events of step {k}");
+    }
+    assert_eq!(in_process.len(), over_mqtt.len());
+}
+
+#[test]
+fn a_bash_client_written_from_the_protocol_drives_the_twin() {
+    let broker = Broker::start();
+    let device = DeviceThread::start(&broker, "bash-0", twin_config(""), Clock::Lockstep);
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/drive_twin.sh");
+    let out = std::process::Command::new("bash")
+        .arg(script)
+        .args(["127.0.0.1", &broker.port.to_string(), "bash-0", "trainer", &password("trainer")])
+        .output()
+        .expect("bash runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "drive_twin.sh failed:\n{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("acked 3"), "{stdout}");
+    let report = device.stop();
+    assert_eq!(report.status.commands.applied, 3);
+}
+
+/// Trainer-side clock for commands: microseconds since `epoch`.
+fn command(seq: u64, epoch: Instant, targets: [f32; 8]) -> ServoCommand {
+    ServoCommand { seq, t_us: epoch.elapsed().as_micros() as u64, targets }
+}
+
+#[test]
+fn watchdog_holds_or_goes_limp_within_its_timeout_after_the_commander_dies() {
+    let broker = Broker::start();
+    for mode in ["hold", "limp"] {
+        let robot = format!("wd-{mode}");
+        let config = twin_config(&format!("[device]\nwatchdog = \"{mode}\"\nwatchdog_ms = 200"));
+        let nominal = quaid_sim::Twin::from_config(config.clone()).unwrap().nominal_height_m();
+        let device = DeviceThread::start(&broker, &robot, config, Clock::Realtime);
+        let mut observer = Observer::connect(&broker.config("observer"), &robot, "test-watch");
+        let epoch = Instant::now();
+        let mut last_sent = epoch;
+        {
+            // The commander: stands for 1 s at 20 Hz, then dies (its link is dropped).
+            let mut trainer = MqttLink::connect(&broker.config("trainer"), &robot).unwrap();
+            for seq in 1..=20 {
+                trainer.send(&command(seq, epoch, [0.0; 8])).unwrap();
+                last_sent = Instant::now();
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            trainer.wait_ack(20, WAIT).expect("the real-time twin acknowledges the stand commands");
+        }
+        let expected = if mode == "hold" { WatchdogState::Hold } else { WatchdogState::Limp };
+        let status = observer.status_until(WAIT, |s| s.watchdog != WatchdogState::Ok);
+        let latency = last_sent.elapsed();
+        assert_eq!(status.watchdog, expected);
+        assert_eq!(status.commands.watchdog_trips, 1);
+        eprintln!("watchdog {mode}: status {latency:?} after the last command (timeout 200 ms)");
+        assert!(latency >= Duration::from_millis(150) && latency <= Duration::from_millis(350), "{mode}: {latency:?}");
+        // Let the body respond for a second, then look at it.
+        std::thread::sleep(Duration::from_secs(1));
+        let report = device.stop();
+        let height = report.twin.truth().position_m[2];
+        assert_eq!(report.twin.is_limp(), mode == "limp");
+        if mode == "hold" {
+            assert!((height - nominal).abs() < 0.01, "hold: height {height} vs nominal {nominal}");
+        } else {
+            assert!(height < nominal - 0.03, "limp: the body should sag, height {height} vs nominal {nominal}");
+        }
+    }
+}
+
+#[test]
+fn stale_and_repeated_commands_are_never_applied() {
+    let broker = Broker::start();
+    let device = DeviceThread::start(&broker, "stale-0", twin_config(""), Clock::Lockstep);
+    let mut trainer = MqttLink::connect(&broker.config("trainer"), "stale-0").unwrap();
+    let epoch = Instant::now();
+    let mut acks = Vec::new();
+    for seq in 1..=5 {
+        trainer.send(&command(seq, epoch, [0.1; 8])).unwrap();
+        acks.push(trainer.wait_ack(seq, WAIT).unwrap().telemetry.last_cmd_seq);
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    // Issued 300 ms ago by the trainer's clock (queued behind a stall): stale.
+    let old = ServoCommand { seq: 6, t_us: epoch.elapsed().as_micros() as u64 - 300_000, targets: [0.9; 8] };
+    trainer.send(&old).unwrap();
+    // A fresh t_us but a repeated seq (a duplicate): dropped.
+    trainer.send(&command(5, epoch, [-0.9; 8])).unwrap();
+    trainer.send(&command(7, epoch, [0.2; 8])).unwrap();
+    let inbound = trainer.next(WAIT).unwrap();
+    assert_eq!(inbound.telemetry.last_cmd_seq, 7, "only seq 7 produced a control period");
+    acks.push(inbound.telemetry.last_cmd_seq);
+    assert_eq!(acks, [1, 2, 3, 4, 5, 7]);
+    let status = trainer.wait_status(WAIT, |s| s.commands.stale == 1 && s.commands.out_of_order == 1).unwrap();
+    assert_eq!(status.commands.applied, 6);
+    let report = device.stop();
+    assert_eq!(report.twin.stats().commands_applied, 6);
+}
+
+/// Each kind of bad payload, as raw bytes (JSON cannot carry NaN: the token is malformed, and
+/// 1e999 overflows f64 in the parser; 1e39 parses as f64 and becomes inf as f32).
+fn bad_payloads() -> Vec<(Vec<u8>, RejectKind)> {
+    let cmd = |targets: &str| format!(r#"{{"v":1,"seq":99,"t_us":0,"targets":[{targets}]}}"#).into_bytes();
+    vec![
+        (b"{not json".to_vec(), RejectKind::Malformed),
+        (cmd("0,0,0,NaN,0,0,0,0"), RejectKind::Malformed),
+        (cmd("0,0,0,1e999,0,0,0,0"), RejectKind::Malformed),
+        (br#"{"v":2,"seq":99,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#.to_vec(), RejectKind::WrongVersion),
+        (cmd("0,0,0,0,0,0,0"), RejectKind::WrongLength),
+        (cmd("0,0,0,1e39,0,0,0,0"), RejectKind::NonFinite),
+        (cmd("0,0,0,1.5,0,0,0,0"), RejectKind::OutOfRange),
+        (vec![b' '; MAX_PAYLOAD_BYTES + 1], RejectKind::TooLarge),
+    ]
+}
+
+#[test]
+fn bad_commands_are_refused_counted_in_the_status_and_never_applied() {
+    let broker = Broker::start();
+    let device = DeviceThread::start(&broker, "bad-0", twin_config(""), Clock::Lockstep);
+    let topics = Topics::new("bad-0");
+    let mut raw = Endpoint::connect(&broker.config("trainer"), "test-raw", &[], None).unwrap();
+    let mut expected = RejectCounts::default();
+    for _ in 0..2 {
+        for (payload, kind) in bad_payloads() {
+            assert_eq!(ServoCommand::decode(&payload).unwrap_err().kind, kind, "{}", String::from_utf8_lossy(&payload));
+            raw.publish(&topics.cmd, QoS::AtMostOnce, false, payload).unwrap();
+            expected.count(kind);
+        }
+        // A bad e-stop payload is refused too (and does not release or engage anything).
+        raw.publish(&topics.estop, QoS::AtLeastOnce, false, b"{\"v\":1,\"engaged\":1}".to_vec()).unwrap();
+        expected.count(RejectKind::Malformed);
+    }
+    let mut trainer = MqttLink::connect(&broker.config("trainer"), "bad-0").unwrap();
+    let status = trainer.wait_status(WAIT, |s| s.rejected.total() == expected.total()).expect("status");
+    assert_eq!(status.rejected, expected);
+    assert_eq!(status.commands.applied, 0);
+    assert_eq!(status.state, RobotState::Online);
+    // Still alive and still applying good commands.
+    trainer.send(&command(1, Instant::now(), [0.0; 8])).unwrap();
+    assert_eq!(trainer.wait_ack(1, WAIT).unwrap().telemetry.last_cmd_seq, 1);
+    let report = device.stop();
+    assert_eq!(report.twin.stats().commands_applied, 1);
+}
+
+#[test]
+fn fuzzed_payloads_through_the_broker_never_crash_and_are_all_accounted_for() {
+    let broker = Broker::start();
+    let device = DeviceThread::start(&broker, "fuzz-0", twin_config(""), Clock::Lockstep);
+    let topics = Topics::new("fuzz-0");
+    let mut raw = Endpoint::connect(&broker.config("trainer"), "test-fuzz", &[], None).unwrap();
+    let mut observer = Observer::connect(&broker.config("observer"), "fuzz-0", "test-fuzz-obs");
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    let mut next = || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        state
+    };
+    let (mut expected, mut accepted) = (RejectCounts::default(), 0u64);
+    for chunk in 0..8u64 {
+        for i in 0..250u64 {
+            let seq = chunk * 250 + i + 2;
+            let valid = ServoCommand { seq, t_us: 0, targets: std::array::from_fn(|k| ((seq + k as u64) % 21) as f32 / 10.0 - 1.0) };
+            let mut payload = if next() % 5 == 0 { (0..next() % 1500).map(|_| next() as u8).collect() } else { valid.encode() };
+            for _ in 0..(next() % 4) {
+                if payload.is_empty() {
+                    break;
+                }
+                let at = (next() as usize) % payload.len();
+                match next() % 3 {
+                    0 => payload[at] = next() as u8,
+                    1 => {
+                        payload.remove(at);
+                    }
+                    _ => payload.insert(at, b"0123456789.-e,[]{}\"NaInf"[(next() % 24) as usize]),
+                }
+            }
+            match ServoCommand::decode(&payload) {
+                Ok(_) => accepted += 1,
+                Err(e) => expected.count(e.kind),
+            }
+            raw.publish(&topics.cmd, QoS::AtMostOnce, false, payload).unwrap();
+        }
+        // Every payload is accounted for: refused per kind, or applied / stale / out of order.
+        let status = observer.status_until(WAIT, |s| {
+            let c = s.commands;
+            s.rejected.total() + c.applied + c.stale + c.out_of_order == expected.total() + accepted
+        });
+        assert_eq!(status.rejected, expected, "after chunk {chunk}");
+    }
+    assert!(accepted > 200 && expected.total() > 200, "accepted {accepted}, refused {expected:?}");
+    assert_eq!(raw.stats().outbound_dropped, 0);
+    let report = device.stop();
+    assert_eq!(report.status.rejected, expected);
+    assert_eq!(report.twin.stats().commands_applied, report.status.commands.applied);
+}
+
+#[test]
+fn wrong_password_is_refused_with_a_clear_error_and_the_acl_keeps_observers_off_the_servos() {
+    let broker = Broker::start();
+    let wrong = BrokerConfig::new(broker.url()).with_credentials("trainer", "guess");
+    let err = MqttLink::connect(&wrong, "acl-0").err().expect("a wrong password is refused");
+    assert!(matches!(err, LinkError::Down(_)), "{err:?}");
+    let text = err.to_string();
+    assert!(text.contains("bad user name or password") || text.contains("not authorized"), "{text}");
+
+    let device = DeviceThread::start(&broker, "acl-0", twin_config(""), Clock::Lockstep);
+    {
+        // `observer` may read the robot's topics but not write its commands.
+        let mut intruder = MqttLink::connect(&broker.config("observer"), "acl-0").unwrap();
+        let epoch = Instant::now();
+        for seq in 1..=5 {
+            intruder.send(&command(seq, epoch, [1.0; 8])).unwrap();
+        }
+        assert!(matches!(intruder.next(Duration::from_millis(500)), Err(LinkError::Timeout(_))), "no command reached the twin");
+        let status = intruder.robot_status().expect("the observer reads the retained status");
+        assert_eq!(status.commands.applied, 0);
+    }
+    let mut trainer = MqttLink::connect(&broker.config("trainer"), "acl-0").unwrap();
+    trainer.send(&command(1, Instant::now(), [0.0; 8])).unwrap();
+    assert_eq!(trainer.wait_ack(1, WAIT).unwrap().telemetry.last_cmd_seq, 1);
+    let report = device.stop();
+    assert_eq!(report.status.commands.applied, 1);
+    assert_eq!(report.status.rejected.total(), 0);
+}
+
+#[test]
+fn estop_is_retained_refuses_commands_and_goes_limp_until_released() {
+    let broker = Broker::start();
+    let mut trainer = MqttLink::connect(&broker.config("trainer"), "es-0").unwrap();
+    // Engaged before the robot is up: the retained e-stop greets it.
+    trainer.set_estop(true).unwrap();
+    let device = DeviceThread::start(&broker, "es-0", twin_config(""), Clock::Lockstep);
+    let status = trainer.wait_status(WAIT, |s| s.state == RobotState::Estopped).expect("estopped");
+    assert_eq!(status.state, RobotState::Estopped);
+    let epoch = Instant::now();
+    trainer.send(&command(1, epoch, [0.5; 8])).unwrap();
+    assert!(matches!(trainer.next(Duration::from_millis(300)), Err(LinkError::Timeout(_))));
+    let status = trainer.wait_status(WAIT, |s| s.commands.estopped == 1).unwrap();
+    assert_eq!(status.commands.applied, 0);
+    trainer.set_estop(false).unwrap();
+    trainer.wait_status(WAIT, |s| s.state == RobotState::Online).unwrap();
+    trainer.send(&command(2, epoch, [0.0; 8])).unwrap();
+    assert_eq!(trainer.wait_ack(2, WAIT).unwrap().telemetry.last_cmd_seq, 2);
+    let report = device.stop();
+    assert!(!report.twin.is_limp());
+    assert_eq!(report.status.commands.applied, 1);
+}
+
+#[test]
+fn sessions_persist_and_a_lost_session_is_restored_by_resubscribing() {
+    let mut broker = Broker::start();
+    let device = DeviceThread::start(&broker, "rs-0", twin_config(""), Clock::Lockstep);
+    let mut trainer = MqttLink::connect(&broker.config("trainer"), "rs-0").unwrap();
+    assert_eq!(trainer.stats().endpoint.resubscribes, 1, "the first ConnAck has no session");
+    trainer.send(&command(1, Instant::now(), [0.0; 8])).unwrap();
+    trainer.wait_ack(1, WAIT).unwrap();
+    drop(trainer);
+    // The same client id finds its session (clean_session = false): nothing to resubscribe.
+    let mut trainer = MqttLink::connect(&broker.config("trainer"), "rs-0").unwrap();
+    assert_eq!(trainer.stats().endpoint.resubscribes, 0, "session present: no resubscription");
+    trainer.send(&command(2, Instant::now(), [0.0; 8])).unwrap();
+    assert_eq!(trainer.wait_ack(2, WAIT).unwrap().telemetry.last_cmd_seq, 2);
+
+    // A broker restart loses every session: both sides reconnect and subscribe again.
+    broker.restart();
+    let deadline = Instant::now() + WAIT;
+    while trainer.stats().endpoint.connects < 2 {
+        assert!(Instant::now() < deadline, "the trainer did not reconnect: {:?}", trainer.stats());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert_eq!(trainer.stats().endpoint.resubscribes, 1);
+    // The device republishes its status (lost with the broker) once it is back, subscribed.
+    Observer::connect(&broker.config("observer"), "rs-0", "test-back").status_until(WAIT, |s| s.state == RobotState::Online);
+    trainer.send(&command(3, Instant::now(), [0.0; 8])).unwrap();
+    assert_eq!(trainer.wait_ack(3, WAIT).unwrap().telemetry.last_cmd_seq, 3);
+    let report = device.stop();
+    assert_eq!(report.status.commands.applied, 3);
+}
