@@ -145,8 +145,10 @@ pub struct Received {
 pub struct EndpointStats {
     /// Successful ConnAcks (1 + reconnections).
     pub connects: u64,
-    /// ConnAcks without a session, after which the subscriptions were sent again.
+    /// Reconnections whose ConnAck had no session, after which the subscriptions were sent again.
     pub resubscribes: u64,
+    /// Whether the last ConnAck found the persistent session.
+    pub session_present: bool,
     /// Incoming messages dropped because the inbound queue was full.
     pub inbound_dropped: u64,
     /// Outgoing messages dropped because rumqttc's request queue was full.
@@ -314,18 +316,23 @@ impl Drop for Endpoint {
 }
 
 fn event_loop(mut connection: rumqttc::Connection, client: Client, subs: Vec<SubscribeFilter>, tx: SyncSender<Received>, shared: Arc<Shared>) {
+    let mut first = true;
     for event in connection.iter() {
         match event {
             Ok(Event::Incoming(Packet::ConnAck(ack))) => {
-                // rumqttc does not restore subscriptions: a broker without our session needs them again.
-                let resubscribe = !ack.session_present && !subs.is_empty();
-                if resubscribe {
+                // rumqttc does not restore subscriptions: a broker without our session needs them
+                // again. The first time, subscribe anyway: a stored session may hold another
+                // program's subscriptions under this client id.
+                if (first || !ack.session_present) && !subs.is_empty() {
                     let _ = client.try_subscribe_many(subs.clone());
                 }
+                let resubscribed = !first && !ack.session_present;
+                first = false;
                 shared.update(|s| {
                     s.connected = true;
                     s.stats.connects += 1;
-                    s.stats.resubscribes += u64::from(resubscribe);
+                    s.stats.resubscribes += u64::from(resubscribed);
+                    s.stats.session_present = ack.session_present;
                 });
             }
             Ok(Event::Incoming(Packet::Publish(p))) => {

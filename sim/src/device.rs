@@ -5,6 +5,7 @@
 //! watchdog and honours the e-stop. Two clocks:
 //! - **lockstep**: one control period per applied command, as fast as commands come;
 //!   deterministic (the telemetry and mocap are those of the in-process twin, bit for bit).
+//!   Time stands still between commands, so only `seq` decides staleness.
 //! - **real time**: the twin advances with the wall clock and publishes at its control rate,
 //!   through a WiFi-like delay line (latency, jitter, loss) in both directions.
 
@@ -195,13 +196,17 @@ impl Device {
             self.status.commands.out_of_order += 1;
             return;
         }
-        let delay = self.device_us() as i64 - cmd.t_us as i64;
-        let min = *self.min_delay_us.get_or_insert(delay);
-        if delay - min > i64::from(self.cfg.stale_ms) * 1000 {
-            self.status.commands.stale += 1;
-            return;
+        // Staleness by `t_us` needs a clock that runs while commands are late: the real-time
+        // one. In lockstep the twin stands still between commands, so a late one is not stale.
+        if self.clock == Clock::Realtime {
+            let delay = self.device_us() as i64 - cmd.t_us as i64;
+            let min = *self.min_delay_us.get_or_insert(delay);
+            if delay - min > i64::from(self.cfg.stale_ms) * 1000 {
+                self.status.commands.stale += 1;
+                return;
+            }
+            self.min_delay_us = Some(min.min(delay));
         }
-        self.min_delay_us = Some(min.min(delay));
         if self.twin.command(&cmd).is_err() {
             // The codec checks what the twin checks; kept for safety, counted as out of range.
             self.status.rejected.out_of_range += 1;

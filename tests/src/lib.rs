@@ -82,7 +82,7 @@ impl Observer {
     pub fn connect(config: &BrokerConfig, robot: &str, client_id: &str) -> Self {
         let topics = Topics::new(robot);
         let subs = [(topics.status.as_str(), QoS::AtLeastOnce), (topics.telemetry.as_str(), QoS::AtMostOnce)];
-        let endpoint = Endpoint::connect(config, client_id, &subs, None).expect("observer connects");
+        let endpoint = Endpoint::connect(config, &format!("{client_id}-{robot}"), &subs, None).expect("observer connects");
         Self { endpoint, topics, status: None, telemetry: Vec::new() }
     }
 

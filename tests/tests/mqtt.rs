@@ -123,25 +123,32 @@ fn watchdog_holds_or_goes_limp_within_its_timeout_after_the_commander_dies() {
 #[test]
 fn stale_and_repeated_commands_are_never_applied() {
     let broker = Broker::start();
-    let device = DeviceThread::start(&broker, "stale-0", twin_config(""), Clock::Lockstep);
+    // Real time: the device clock runs while a command is late.
+    let device = DeviceThread::start(&broker, "stale-0", twin_config(""), Clock::Realtime);
     let mut trainer = MqttLink::connect(&broker.config("trainer"), "stale-0").unwrap();
     let epoch = Instant::now();
-    let mut acks = Vec::new();
+    let mut acked = Vec::new();
+    let mut read_until = |trainer: &mut MqttLink, seq: u64| loop {
+        let t = trainer.next(WAIT).expect("telemetry").telemetry;
+        acked.push(t.last_cmd_seq);
+        if t.last_cmd_seq >= seq {
+            break;
+        }
+    };
     for seq in 1..=5 {
         trainer.send(&command(seq, epoch, [0.1; 8])).unwrap();
-        acks.push(trainer.wait_ack(seq, WAIT).unwrap().telemetry.last_cmd_seq);
+        read_until(&mut trainer, seq);
     }
-    std::thread::sleep(Duration::from_millis(300));
-    // Issued 300 ms ago by the trainer's clock (queued behind a stall): stale.
+    std::thread::sleep(Duration::from_millis(400));
+    // Stamped 300 ms ago by the trainer's clock (queued behind a stall): stale.
     let old = ServoCommand { seq: 6, t_us: epoch.elapsed().as_micros() as u64 - 300_000, targets: [0.9; 8] };
     trainer.send(&old).unwrap();
     // A fresh t_us but a repeated seq (a duplicate): dropped.
     trainer.send(&command(5, epoch, [-0.9; 8])).unwrap();
     trainer.send(&command(7, epoch, [0.2; 8])).unwrap();
-    let inbound = trainer.next(WAIT).unwrap();
-    assert_eq!(inbound.telemetry.last_cmd_seq, 7, "only seq 7 produced a control period");
-    acks.push(inbound.telemetry.last_cmd_seq);
-    assert_eq!(acks, [1, 2, 3, 4, 5, 7]);
+    read_until(&mut trainer, 7);
+    assert!(!acked.contains(&6), "the stale command was applied: {acked:?}");
+    assert_eq!(acked.last(), Some(&7));
     let status = trainer.wait_status(WAIT, |s| s.commands.stale == 1 && s.commands.out_of_order == 1).unwrap();
     assert_eq!(status.commands.applied, 6);
     let report = device.stop();
@@ -302,15 +309,16 @@ fn estop_is_retained_refuses_commands_and_goes_limp_until_released() {
 fn sessions_persist_and_a_lost_session_is_restored_by_resubscribing() {
     let mut broker = Broker::start();
     let device = DeviceThread::start(&broker, "rs-0", twin_config(""), Clock::Lockstep);
+    let epoch = Instant::now();
     let mut trainer = MqttLink::connect(&broker.config("trainer"), "rs-0").unwrap();
-    assert_eq!(trainer.stats().endpoint.resubscribes, 1, "the first ConnAck has no session");
-    trainer.send(&command(1, Instant::now(), [0.0; 8])).unwrap();
+    assert!(!trainer.stats().endpoint.session_present, "a new client id has no session yet");
+    trainer.send(&command(1, epoch, [0.0; 8])).unwrap();
     trainer.wait_ack(1, WAIT).unwrap();
     drop(trainer);
-    // The same client id finds its session (clean_session = false): nothing to resubscribe.
+    // The same client id finds its session (clean_session = false).
     let mut trainer = MqttLink::connect(&broker.config("trainer"), "rs-0").unwrap();
-    assert_eq!(trainer.stats().endpoint.resubscribes, 0, "session present: no resubscription");
-    trainer.send(&command(2, Instant::now(), [0.0; 8])).unwrap();
+    assert!(trainer.stats().endpoint.session_present, "the broker kept the session");
+    trainer.send(&command(2, epoch, [0.0; 8])).unwrap();
     assert_eq!(trainer.wait_ack(2, WAIT).unwrap().telemetry.last_cmd_seq, 2);
 
     // A broker restart loses every session: both sides reconnect and subscribe again.
@@ -320,10 +328,11 @@ fn sessions_persist_and_a_lost_session_is_restored_by_resubscribing() {
         assert!(Instant::now() < deadline, "the trainer did not reconnect: {:?}", trainer.stats());
         std::thread::sleep(Duration::from_millis(20));
     }
-    assert_eq!(trainer.stats().endpoint.resubscribes, 1);
+    assert_eq!(trainer.stats().endpoint.resubscribes, 1, "{:?}", trainer.stats());
+    assert!(!trainer.stats().endpoint.session_present);
     // The device republishes its status (lost with the broker) once it is back, subscribed.
     Observer::connect(&broker.config("observer"), "rs-0", "test-back").status_until(WAIT, |s| s.state == RobotState::Online);
-    trainer.send(&command(3, Instant::now(), [0.0; 8])).unwrap();
+    trainer.send(&command(3, epoch, [0.0; 8])).unwrap();
     assert_eq!(trainer.wait_ack(3, WAIT).unwrap().telemetry.last_cmd_seq, 3);
     let report = device.stop();
     assert_eq!(report.status.commands.applied, 3);
