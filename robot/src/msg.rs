@@ -172,6 +172,8 @@ pub struct CommandCounts {
     pub estopped: u64,
     /// Times the watchdog tripped.
     pub watchdog_trips: u64,
+    /// Incoming messages dropped unread because the robot's input queue was full.
+    pub queue_dropped: u64,
 }
 
 /// The robot's retained status (its last will is the same message with `state: offline`).

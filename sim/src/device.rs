@@ -232,8 +232,10 @@ impl Device {
     }
 
     fn update_limp(&mut self) {
-        let limp = (self.estop && self.cfg.estop == SafeMode::Limp) || self.status.watchdog == WatchdogState::Limp;
-        self.twin.set_limp(limp);
+        // In lockstep no time passes until the next command, which resumes: a limp watchdog
+        // is reported but leaves the twin alone (so that lockstep stays deterministic).
+        let watchdog_limp = self.status.watchdog == WatchdogState::Limp && self.clock == Clock::Realtime;
+        self.twin.set_limp((self.estop && self.cfg.estop == SafeMode::Limp) || watchdog_limp);
     }
 
     /// The watchdog is armed by the first applied command of the run.
@@ -298,6 +300,7 @@ impl Device {
         }
         self.status.seq += 1;
         self.status.t_us = self.device_us();
+        self.status.commands.queue_dropped = self.endpoint.stats().inbound_dropped;
         self.status_dirty = false;
         self.last_status_at = Some(now);
         let _ = self.endpoint.publish(&self.topics.status, QoS::AtLeastOnce, true, self.status.encode());

@@ -39,6 +39,8 @@ pub fn password(user: &str) -> String {
 
 pub struct Broker {
     pub port: u16,
+    /// The CA that signed the broker's certificate, when it listens with TLS.
+    pub ca: Option<PathBuf>,
     pub dir: PathBuf,
     mosquitto: PathBuf,
     child: Child,
@@ -61,6 +63,15 @@ fn free_port() -> u16 {
 impl Broker {
     /// Starts mosquitto on a free loopback port and waits until it accepts connections.
     pub fn start() -> Self {
+        Self::launch(false)
+    }
+
+    /// The same with TLS only (mqtts://), with a throw-away CA made by `openssl`.
+    pub fn start_tls() -> Self {
+        Self::launch(true)
+    }
+
+    fn launch(tls: bool) -> Self {
         let mosquitto = require("mosquitto");
         let passwd = require("mosquitto_passwd");
         let port = free_port();
@@ -84,22 +95,25 @@ impl Broker {
             let _ = Command::new("chmod").arg("a+rx").arg(&dir).status();
         }
         let conf = dir.join("mosquitto.conf");
-        std::fs::write(
-            &conf,
-            format!(
-                "listener {port} 127.0.0.1\nallow_anonymous false\npassword_file {}\nacl_file {}\npersistence false\nlog_dest file {}\n",
-                pw.display(),
-                acl.display(),
-                dir.join("mosquitto.log").display()
-            ),
-        )
-        .expect("broker config");
+        let mut text = format!(
+            "listener {port} 127.0.0.1\nset_tcp_nodelay true\nallow_anonymous false\npassword_file {}\nacl_file {}\npersistence false\nlog_dest file {}\n",
+            pw.display(),
+            acl.display(),
+            dir.join("mosquitto.log").display()
+        );
+        let ca = tls.then(|| {
+            make_certificates(&dir);
+            let f = |name: &str| dir.join(name).display().to_string();
+            text += &format!("cafile {}\ncertfile {}\nkeyfile {}\n", f("ca.crt"), f("server.crt"), f("server.key"));
+            dir.join("ca.crt")
+        });
+        std::fs::write(&conf, text).expect("broker config");
         if is_root() {
             let _ = Command::new("touch").arg(dir.join("mosquitto.log")).status();
             let _ = Command::new("chown").arg("mosquitto:").arg(dir.join("mosquitto.log")).status();
         }
         let child = spawn(&mosquitto, &dir);
-        let mut broker = Self { port, dir, mosquitto, child };
+        let mut broker = Self { port, ca, dir, mosquitto, child };
         broker.wait_listening();
         broker
     }
@@ -126,12 +140,15 @@ impl Broker {
     }
 
     pub fn url(&self) -> String {
-        format!("mqtt://127.0.0.1:{}", self.port)
+        let scheme = if self.ca.is_some() { "mqtts" } else { "mqtt" };
+        format!("{scheme}://127.0.0.1:{}", self.port)
     }
 
-    /// Broker settings for `user` with the right password.
+    /// Broker settings for `user` with the right password (and the test CA, with TLS).
     pub fn config(&self, user: &str) -> BrokerConfig {
-        BrokerConfig::new(self.url()).with_credentials(user, &password(user))
+        let mut config = BrokerConfig::new(self.url()).with_credentials(user, &password(user));
+        config.tls.ca = self.ca.clone();
+        config
     }
 }
 
@@ -140,6 +157,25 @@ impl Drop for Broker {
         let _ = self.child.kill();
         let _ = self.child.wait();
         let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+/// A CA and a server certificate for 127.0.0.1, signed by it.
+fn make_certificates(dir: &std::path::Path) {
+    let openssl = require("openssl");
+    let run = |args: &[&str]| {
+        let out = Command::new(&openssl).current_dir(dir).args(args).output().expect("openssl runs");
+        assert!(out.status.success(), "openssl {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    };
+    std::fs::write(dir.join("san.ext"), "subjectAltName=IP:127.0.0.1,DNS:localhost\n").expect("ext file");
+    run(&["req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key", "-out", "ca.crt", "-days", "2", "-subj", "/CN=quaid test CA"]);
+    run(&["req", "-newkey", "rsa:2048", "-nodes", "-keyout", "server.key", "-out", "server.csr", "-subj", "/CN=127.0.0.1"]);
+    run(&[
+        "x509", "-req", "-in", "server.csr", "-CA", "ca.crt", "-CAkey", "ca.key", "-CAcreateserial", "-out", "server.crt", "-days", "2",
+        "-extfile", "san.ext",
+    ]);
+    if is_root() {
+        let _ = Command::new("chown").arg("mosquitto:").args(["server.key", "server.crt", "ca.crt"]).current_dir(dir).status();
     }
 }
 

@@ -337,3 +337,27 @@ fn sessions_persist_and_a_lost_session_is_restored_by_resubscribing() {
     let report = device.stop();
     assert_eq!(report.status.commands.applied, 3);
 }
+
+#[test]
+fn mqtts_with_the_broker_ca_works_and_an_unknown_issuer_is_refused() {
+    let broker = Broker::start_tls();
+    let device = DeviceThread::start(&broker, "tls-0", twin_config(""), Clock::Lockstep);
+    let link_config = LinkConfig {
+        tls: quaid_sim::link::TlsSection { ca: broker.ca.clone(), ..Default::default() },
+        ..mqtt_link_config(&broker, "tls-0", "trainer")
+    };
+    let mut link = open_link(&link_config, twin_config("")).unwrap();
+    let epoch = Instant::now();
+    for seq in 1..=3 {
+        link.send(&command(seq, epoch, [0.0; 8])).unwrap();
+        assert_eq!(link.next(WAIT).unwrap().telemetry.last_cmd_seq, seq);
+    }
+    drop(link);
+    // The system roots do not know the test CA.
+    let mut untrusting = broker.config("trainer");
+    untrusting.tls.ca = None;
+    untrusting.connect_timeout = Duration::from_secs(1);
+    let err = MqttLink::connect(&untrusting, "tls-0").err().expect("an unknown issuer is refused").to_string();
+    assert!(err.contains("TLS") && err.contains("UnknownIssuer"), "{err}");
+    assert_eq!(device.stop().status.commands.applied, 3);
+}
