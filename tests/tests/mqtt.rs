@@ -361,3 +361,37 @@ fn mqtts_with_the_broker_ca_works_and_an_unknown_issuer_is_refused() {
     assert!(err.contains("TLS") && err.contains("UnknownIssuer"), "{err}");
     assert_eq!(device.stop().status.commands.applied, 3);
 }
+
+#[test]
+fn the_real_time_twin_publishes_at_its_control_rate_through_a_lossy_slow_network() {
+    let broker = Broker::start();
+    let config = twin_config("[device.network]\nlatency_ms = 40.0\njitter_ms = 10.0\nloss = 0.3");
+    let device = DeviceThread::start(&broker, "rt-0", config, Clock::Realtime);
+    let mut observer = Observer::connect(&broker.config("observer"), "rt-0", "test-rt");
+    let mut trainer = MqttLink::connect(&broker.config("trainer"), "rt-0").unwrap();
+    let epoch = Instant::now();
+    trainer.send(&command(1, epoch, [0.0; 8])).unwrap();
+    let mut seq = 1;
+    // Lost commands are sent again until one is acknowledged: the end-to-end ack at work.
+    let acked = loop {
+        match trainer.wait_ack(seq, Duration::from_millis(300)) {
+            Ok(_) => break epoch.elapsed(),
+            Err(LinkError::Timeout(_)) => {
+                seq += 1;
+                trainer.send(&command(seq, epoch, [0.0; 8])).unwrap();
+            }
+            Err(e) => panic!("{e}"),
+        }
+    };
+    // Command and telemetry each cross the 40 ms (+ up to 10 ms) link, plus the servo latency.
+    assert!(acked >= Duration::from_millis(80), "acknowledged after {acked:?}");
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(2) {
+        observer.read(Duration::from_millis(20));
+    }
+    // 20 Hz for 2 s is 40 samples; 30 % are lost on the way.
+    let n = observer.telemetry.len();
+    assert!((18..=36).contains(&n), "{n} telemetry samples in 2 s");
+    let report = device.stop();
+    assert!(report.status.commands.applied >= 1);
+}
