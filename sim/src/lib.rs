@@ -5,13 +5,16 @@
 //! and takes exactly its input (servo commands). It emulates the person at the platform, who
 //! puts the robot back when it leaves the platform or falls, and counts those interventions.
 //!
-//! Dependencies: `quaid-robot` (the contract) and the physics stack. It must not depend on the
-//! learner or the models: the twin cannot know who drives it.
+//! It also plays the robot over MQTT ([`device`], `quaid twin`) and holds the switch between
+//! the in-process and the MQTT link ([`link`]).
+//!
+//! Dependencies: `quaid-robot` (the contract, with its `mqtt` transport) and the physics stack.
+//! It must not depend on the learner or the models: the twin cannot know who drives it.
 
 mod config;
 pub mod device;
-pub mod link;
 mod error;
+pub mod link;
 mod mocap;
 pub mod report;
 pub mod scripted;
