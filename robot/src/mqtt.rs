@@ -578,20 +578,23 @@ impl Link for MqttLink {
         if let Some(telemetry) = self.pending.take() {
             return Ok(Inbound { telemetry, mocap: std::mem::take(&mut self.mocap), events: std::mem::take(&mut self.events) });
         }
+        let offline = |robot: &str| LinkError::Down(format!("robot `{robot}` is offline (its status is its last will)"));
         loop {
             self.endpoint.check_alive()?;
-            if self.status.is_some_and(|s| s.state == RobotState::Offline) {
-                return Err(LinkError::Down(format!("robot `{}` is offline (its status is its last will)", self.robot)));
-            }
             let left = deadline.saturating_duration_since(Instant::now());
             let Some(m) = self.endpoint.recv_timeout(left) else {
                 return Err(match self.endpoint.connection() {
                     (false, Some(e)) => LinkError::Down(format!("not connected to the broker: {e}")),
+                    _ if self.status.is_some_and(|s| s.state == RobotState::Offline) => offline(&self.robot),
                     _ => LinkError::Timeout(timeout),
                 });
             };
+            let is_status = m.topic == self.topics.status;
             if let Some(telemetry) = self.handle(m) {
                 return Ok(Inbound { telemetry, mocap: std::mem::take(&mut self.mocap), events: std::mem::take(&mut self.events) });
+            }
+            if is_status && self.status.is_some_and(|s| s.state == RobotState::Offline) {
+                return Err(offline(&self.robot));
             }
         }
     }

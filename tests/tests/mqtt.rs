@@ -262,6 +262,13 @@ fn wrong_password_is_refused_with_a_clear_error_and_the_acl_keeps_observers_off_
     let text = err.to_string();
     assert!(text.contains("bad user name or password") || text.contains("not authorized"), "{text}");
 
+    // No broker at all: a clear error within the connect timeout.
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let mut nowhere = BrokerConfig::new(format!("mqtt://127.0.0.1:{port}"));
+    nowhere.connect_timeout = Duration::from_millis(500);
+    let text = MqttLink::connect(&nowhere, "acl-0").err().expect("nothing listens there").to_string();
+    assert!(text.contains("cannot connect to the broker") && text.contains(&port.to_string()), "{text}");
+
     let device = DeviceThread::start(&broker, "acl-0", twin_config(""), Clock::Lockstep);
     {
         // `observer` may read the robot's topics but not write its commands.
