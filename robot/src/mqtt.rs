@@ -158,6 +158,8 @@ pub struct EndpointStats {
 #[derive(Default)]
 struct ConnState {
     connected: bool,
+    /// The broker acknowledged the subscriptions (or there are none).
+    subscribed: bool,
     /// The broker refused the login: final, the event loop has stopped.
     refused: Option<String>,
     last_error: Option<String>,
@@ -191,7 +193,8 @@ pub struct Endpoint {
 
 impl Endpoint {
     /// Connects as `client_id` with a persistent session, subscribes to `subscriptions` (again
-    /// after any reconnection that lost the session) and waits for the broker's ConnAck.
+    /// after any reconnection that lost the session) and waits for the broker's ConnAck and
+    /// SubAck: once this returns, nothing published to those topics is missed.
     pub fn connect(
         config: &BrokerConfig,
         client_id: &str,
@@ -246,12 +249,12 @@ impl Endpoint {
         let (state, _) = self
             .shared
             .changed
-            .wait_timeout_while(state, timeout, |s| !s.connected && s.refused.is_none())
+            .wait_timeout_while(state, timeout, |s| !(s.connected && s.subscribed) && s.refused.is_none())
             .unwrap_or_else(|e| e.into_inner());
         if let Some(why) = &state.refused {
             return Err(LinkError::Down(why.clone()));
         }
-        if !state.connected {
+        if !(state.connected && state.subscribed) {
             let last = state.last_error.as_deref().unwrap_or("no answer");
             return Err(LinkError::Down(format!("cannot connect to the broker at {} within {timeout:?}: {last}", self.url)));
         }
@@ -325,8 +328,10 @@ fn event_loop(mut connection: rumqttc::Connection, client: Client, subs: Vec<Sub
                 }
                 let resubscribed = !first && !ack.session_present;
                 first = false;
+                let subscribed = subs.is_empty();
                 shared.update(|s| {
                     s.connected = true;
+                    s.subscribed |= subscribed;
                     s.stats.connects += 1;
                     s.stats.resubscribes += u64::from(resubscribed);
                     s.stats.session_present = ack.session_present;
@@ -342,6 +347,7 @@ fn event_loop(mut connection: rumqttc::Connection, client: Client, subs: Vec<Sub
                     Err(TrySendError::Disconnected(_)) => break,
                 }
             }
+            Ok(Event::Incoming(Packet::SubAck(_))) => shared.update(|s| s.subscribed = true),
             Ok(Event::Outgoing(Outgoing::Disconnect)) => break,
             Ok(_) => {}
             Err(e) => {

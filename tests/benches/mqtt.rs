@@ -71,8 +71,6 @@ fn main() {
     let mut mqtt = MqttLink::connect(&broker.config("trainer"), "bench-0").expect("connect");
     let stop = Arc::new(AtomicBool::new(false));
     let echo = echo_robot(&broker, "echo-0", stop.clone());
-    // The echo robot subscribed on its ConnAck; give the subscription a moment to reach the broker.
-    std::thread::sleep(Duration::from_millis(200));
     let mut echo_link = MqttLink::connect(&broker.config("trainer"), "echo-0").expect("connect");
     let mut twin = Twin::from_config(config).expect("twin");
     // Interleaved step by step, so that all three see the same machine load.

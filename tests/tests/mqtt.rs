@@ -402,3 +402,36 @@ fn the_real_time_twin_publishes_at_its_control_rate_through_a_lossy_slow_network
     let report = device.stop();
     assert!(report.status.commands.applied >= 1);
 }
+
+#[test]
+fn the_trainer_drops_and_counts_telemetry_and_mocap_that_do_not_advance() {
+    let broker = Broker::start();
+    let topics = Topics::new("old-0");
+    let mut trainer = MqttLink::connect(&broker.config("trainer"), "old-0").unwrap();
+    let mut robot = Endpoint::connect(&broker.config("robot"), "quaid-old-0-robot", &[], None).unwrap();
+    let sample = |seq: u64, t_us: u64| quaid_robot::Telemetry {
+        seq,
+        t_us,
+        positions: [0.0; 8],
+        current_a: [0.2; 8],
+        last_cmd_seq: seq,
+        imu: None,
+        range: None,
+    };
+    let pose = |seq: u64| quaid_robot::MocapPose { seq, t_us: seq * 8333, position_m: [0.0; 3], quat_wxyz: [1.0, 0.0, 0.0, 0.0] };
+    let mut send = |topic: &str, payload: Vec<u8>| robot.publish(topic, QoS::AtMostOnce, false, payload).unwrap();
+    send(&topics.mocap, pose(10).encode());
+    send(&topics.telemetry, sample(5, 500).encode());
+    send(&topics.mocap, pose(9).encode()); // reordered frame
+    send(&topics.mocap, pose(12).encode()); // 11 was dropped by the mocap system: fine
+    send(&topics.telemetry, sample(3, 300).encode()); // older seq
+    send(&topics.telemetry, sample(6, 400).encode()); // newer seq but older t_us
+    send(&topics.telemetry, sample(7, 700).encode());
+    let first = trainer.next(WAIT).unwrap();
+    assert_eq!((first.telemetry.seq, first.mocap.iter().map(|p| p.seq).collect::<Vec<_>>()), (5, vec![10]));
+    let second = trainer.next(WAIT).unwrap();
+    assert_eq!((second.telemetry.seq, second.mocap.iter().map(|p| p.seq).collect::<Vec<_>>()), (7, vec![12]));
+    assert_eq!(trainer.last_acked(), 7);
+    let stats = trainer.stats();
+    assert_eq!((stats.stale_telemetry, stats.stale_mocap), (2, 1));
+}
