@@ -6,6 +6,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result, bail, ensure};
 use quaid_models::{Backend, EncoderConfig, Td3Config};
+use quaid_sim::link::LinkConfig;
 use quaid_sim::{TwinConfig, merge_toml};
 use serde::{Deserialize, Serialize};
 
@@ -22,6 +23,8 @@ pub struct TrainConfig {
     pub action: ActionConfig,
     pub encoder: EncoderConfig,
     pub td3: Td3Config,
+    /// Which robot: the in-process twin (default), or MQTT to `quaid twin` or the hardware.
+    pub link: LinkConfig,
     /// Overrides of the twin configuration (in-process link).
     pub twin: toml::Table,
 }
@@ -118,7 +121,19 @@ impl TrainConfig {
 
     pub fn load(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).with_context(|| format!("cannot read the training configuration {}", path.display()))?;
-        Self::from_toml_str(&text, &path.display().to_string())
+        let mut config = Self::from_toml_str(&text, &path.display().to_string())?;
+        // TLS files named in the file resolve against its directory.
+        config.link.base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        Ok(config)
+    }
+
+    /// The configuration as it is saved with a run: a password written in the file is left out.
+    pub fn for_saving(&self) -> Self {
+        let mut c = self.clone();
+        if c.link.password.take().is_some() {
+            c.link.password_env.get_or_insert_with(|| "QUAID_MQTT_PASSWORD".into());
+        }
+        c
     }
 
     /// The twin configuration: the twin's defaults with this file's `[twin]` section over them.
@@ -165,6 +180,7 @@ impl TrainConfig {
         }
         ensure!((0.0..1.0).contains(&self.action.filter), "action.filter (c) must be in [0, 1), got {}", self.action.filter);
         self.td3.validate().map_err(anyhow::Error::msg)?;
+        self.link.broker_config()?;
         self.twin_config()?;
         Ok(())
     }
@@ -199,6 +215,7 @@ mod tests {
         assert!(err("[td3]\ngamma = 1.5").contains("td3.gamma"));
         assert!(err("[twin.physics]\nphysics_hz = -5.0").contains("physics_hz"), "{}", err("[twin.physics]\nphysics_hz = -5.0"));
         assert!(err("seed = ").contains("not valid TOML"));
+        assert!(err("[link]\nkind = \"mqtt\"").contains("robot"), "{}", err("[link]\nkind = \"mqtt\""));
         assert!(format!("{:#}", TrainConfig::load(Path::new("/nonexistent/train.toml")).unwrap_err()).contains("/nonexistent/train.toml"));
     }
 

@@ -1,13 +1,14 @@
 //! `quaid`: the command line of the quaid system.
 
 use std::path::PathBuf;
-use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use quaid_learner::{RobotEnv, TrainConfig, TrainOptions};
 use quaid_sim::report::{Summary, run_script};
 use quaid_sim::scripted::Script;
+use quaid_sim::device::{self, Clock};
+use quaid_sim::link::{LinkConfig, LinkKind, TlsSection, open_link};
 use quaid_sim::{Twin, TwinConfig};
 
 #[derive(Parser)]
@@ -23,6 +24,8 @@ enum Command {
     Sim(SimArgs),
     /// Train a policy with R-TD3 (on the in-process twin unless the configuration says otherwise).
     Train(TrainArgs),
+    /// Run the twin as a networked robot: the device side of robot/PROTOCOL.md over MQTT.
+    Twin(TwinArgs),
 }
 
 #[derive(clap::Args)]
@@ -43,6 +46,45 @@ struct TrainArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+}
+
+#[derive(clap::Args)]
+struct TwinArgs {
+    /// Broker URL: mqtt://HOST:PORT, or mqtts://HOST:PORT for TLS.
+    #[arg(long)]
+    broker: String,
+    /// Robot id ([a-z0-9_-]{1,32}); topics are quaid/ID/...
+    #[arg(long)]
+    robot: String,
+    /// Twin configuration TOML (its [device] section sets the watchdog, e-stop and network).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// lockstep: one control period per command (deterministic); realtime: the wall clock.
+    #[arg(long, value_enum, default_value_t = ClockArg::Lockstep)]
+    clock: ClockArg,
+    /// Seed (overrides the configuration's).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Broker user name.
+    #[arg(long)]
+    username: Option<String>,
+    /// Environment variable that holds the broker password.
+    #[arg(long, requires = "username")]
+    password_env: Option<String>,
+    /// CA certificate (PEM) for mqtts://; default: the system roots.
+    #[arg(long)]
+    ca: Option<PathBuf>,
+    /// Client certificate and key (PEM) for mutual TLS.
+    #[arg(long, requires = "key")]
+    cert: Option<PathBuf>,
+    #[arg(long, requires = "cert")]
+    key: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ClockArg {
+    Lockstep,
+    Realtime,
 }
 
 #[derive(clap::Args)]
@@ -79,6 +121,7 @@ fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Sim(args) => sim(args),
         Command::Train(args) => train(args),
+        Command::Twin(args) => twin(args),
     }
 }
 
@@ -95,10 +138,14 @@ fn train(args: TrainArgs) -> Result<()> {
     anyhow::ensure!(!out.join("config.toml").exists(), "{} already holds a run; choose another --out (nothing was overwritten)", out.display());
     let mut twin_config = config.twin_config()?;
     twin_config.seed = config.seed;
-    let twin = Twin::from_config(twin_config).context("building the twin")?;
-    let mut env = RobotEnv::new(Box::new(twin), &config, Duration::from_secs(2));
+    let link = open_link(&config.link, twin_config).context("opening the link to the robot")?;
+    let mut env = RobotEnv::new(link, &config, config.link.telemetry_timeout());
     let steps = args.steps.unwrap_or(config.total_steps());
-    eprintln!("training {steps} steps ({} schedule, heading resets {:?}) into {}", serde_json::to_string(&config.run.schedule)?.trim_matches('"'), config.heading.strategy, out.display());
+    let on = match config.link.kind {
+        LinkKind::InProcess => "the in-process twin".to_string(),
+        LinkKind::Mqtt => format!("robot `{}` via {}", config.link.robot, config.link.broker),
+    };
+    eprintln!("training {steps} steps on {on} ({:?} schedule, {:?} heading resets) into {}", config.run.schedule, config.heading.strategy, out.display());
     let summary = quaid_learner::train(&config, &mut env, &out, &TrainOptions { steps: args.steps, progress: !args.quiet })?;
     println!("{} steps, {} episodes, {} updates in {:.0} s ({:.0} steps/s)", summary.steps, summary.episodes, summary.updates, summary.wall_s, summary.steps_per_s);
     if let Some(best) = &summary.best {
@@ -115,6 +162,36 @@ fn train(args: TrainArgs) -> Result<()> {
     let counters = env.counters();
     println!("link: {} mocap gaps, {} unacknowledged commands, {} interventions", counters.mocap_missing, counters.unacknowledged, counters.interventions);
     println!("run saved in {}", out.display());
+    Ok(())
+}
+
+fn twin(args: TwinArgs) -> Result<()> {
+    let mut config = match &args.config {
+        Some(path) => TwinConfig::load(path)?,
+        None => TwinConfig::default(),
+    };
+    if let Some(seed) = args.seed {
+        config.seed = seed;
+    }
+    let link = LinkConfig {
+        kind: LinkKind::Mqtt,
+        broker: args.broker,
+        robot: args.robot,
+        username: args.username,
+        password_env: args.password_env,
+        tls: TlsSection { ca: args.ca, cert: args.cert, key: args.key },
+        ..LinkConfig::default()
+    };
+    let broker = link.broker_config()?;
+    let clock = match args.clock {
+        ClockArg::Lockstep => Clock::Lockstep,
+        ClockArg::Realtime => Clock::Realtime,
+    };
+    let twin = Twin::from_config(config).context("building the twin")?;
+    eprintln!("quaid twin: robot `{}` on {} ({:?} clock); stop with Ctrl-C", link.robot, link.broker, clock);
+    // Runs until the process is stopped; the broker then publishes the last will (offline).
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    device::run(twin, &broker, &link.robot, clock, &stop)?;
     Ok(())
 }
 

@@ -71,7 +71,7 @@ pub struct RunSummary {
 /// `tests.csv`, `checkpoints/{best,latest}/`, `summary.json`.
 pub fn train(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &TrainOptions) -> Result<RunSummary> {
     std::fs::create_dir_all(out).with_context(|| format!("creating the run directory {}", out.display()))?;
-    std::fs::write(out.join("config.toml"), toml::to_string(config)?).context("saving the resolved configuration")?;
+    std::fs::write(out.join("config.toml"), toml::to_string(&config.for_saving())?).context("saving the resolved configuration")?;
     let device = config.run.backend.device()?;
     let (obs_dim, act_dim) = (env.obs_dim(), env.act_dim());
     let encoder = config.encoder.init(obs_dim, config.seed ^ 0x6e7c_0de7, &device);
