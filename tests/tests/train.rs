@@ -7,7 +7,10 @@ use std::time::Duration;
 use anyhow::Result;
 use quaid_learner::env::{Agg, EpisodeKind, Environment, Step};
 use quaid_learner::{RobotEnv, TrainConfig, TrainOptions, train};
-use quaid_sim::Twin;
+use quaid_sim::device::Clock;
+use quaid_sim::link::{LinkConfig, LinkKind, open_link};
+use quaid_tests::DeviceThread;
+use quaid_tests::broker::{Broker, password};
 
 /// A point mass on the plane that must reach the origin: x' = clip(x + 0.1·a), r = −|x'|.
 /// The optimal return from the test starts (radius 0.8) is about −2.9; standing still gives −24.
@@ -107,11 +110,16 @@ hidden = [32, 32]
 batch_size = 32
 "#;
 
-fn twin_run(config: &TrainConfig, name: &str) -> (PathBuf, quaid_learner::RunSummary) {
+fn seeded_twin(config: &TrainConfig) -> quaid_sim::TwinConfig {
     let mut twin_config = config.twin_config().unwrap();
     twin_config.seed = config.seed;
-    let twin = Twin::from_config(twin_config).unwrap();
-    let mut env = RobotEnv::new(Box::new(twin), config, Duration::from_secs(1));
+    twin_config
+}
+
+/// A run through the link that `config.link` picks (the in-process twin by default).
+fn twin_run(config: &TrainConfig, name: &str) -> (PathBuf, quaid_learner::RunSummary) {
+    let link = open_link(&config.link, seeded_twin(config)).unwrap();
+    let mut env = RobotEnv::new(link, config, Duration::from_secs(2));
     let out = out_dir(name);
     let summary = train(config, &mut env, &out, &TrainOptions::default()).unwrap();
     (out, summary)
@@ -170,4 +178,25 @@ fn the_concurrent_schedule_trains_without_stalling_the_control_loop() {
         assert!(out.join("checkpoints/best").join(f).is_file(), "{f}");
     }
     std::fs::remove_dir_all(out).ok();
+}
+
+#[test]
+fn training_through_mosquitto_to_the_twin_is_the_in_process_run() {
+    let config = config(TWIN_SHORT);
+    let (local, _) = twin_run(&config, "link-local");
+    let broker = Broker::start();
+    let device = DeviceThread::start(&broker, "train-0", seeded_twin(&config), Clock::Lockstep);
+    let link = LinkConfig { kind: LinkKind::Mqtt, broker: broker.url(), robot: "train-0".into(), username: Some("trainer".into()), password: Some(password("trainer")), ..LinkConfig::default() };
+    let remote_config = TrainConfig { link, ..config.clone() };
+    let (remote, summary) = twin_run(&remote_config, "link-mqtt");
+    let report = device.stop();
+    assert!(report.status.commands.applied >= summary.steps, "{:?}", report.status.commands);
+    for file in ["episodes.csv", "updates.csv", "tests.csv"] {
+        assert_eq!(std::fs::read_to_string(local.join(file)).unwrap(), std::fs::read_to_string(remote.join(file)).unwrap(), "{file} differs between the in-process and the MQTT link");
+    }
+    let saved = std::fs::read_to_string(remote.join("config.toml")).unwrap();
+    assert!(!saved.contains(&password("trainer")), "the broker password is not saved with the run");
+    for d in [local, remote] {
+        std::fs::remove_dir_all(d).ok();
+    }
 }
