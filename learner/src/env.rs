@@ -33,6 +33,7 @@ pub enum EpisodeKind {
     Test { offset_rad: f64 },
 }
 
+#[derive(Debug)]
 pub struct Step {
     pub obs: Vec<f32>,
     pub reward: f32,
@@ -77,8 +78,10 @@ pub struct RobotEnv {
 /// Link health counted over the whole run.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct EnvCounters {
-    /// Telemetry samples with no new mocap frame (the previous pose was used).
+    /// Telemetry samples with no new usable mocap frame (the previous pose was used).
     pub mocap_missing: u64,
+    /// Mocap frames refused because a value was not finite.
+    pub mocap_rejected: u64,
     /// Telemetry samples whose `last_cmd_seq` did not acknowledge the command just sent.
     pub unacknowledged: u64,
     pub interventions: u64,
@@ -155,13 +158,21 @@ impl RobotEnv {
     }
 
     fn sample(&mut self, inbound: &Inbound) -> Result<Sample> {
-        let pose = match inbound.mocap.last() {
-            Some(p) => Some(pose(p)?),
-            None => {
-                self.counters.mocap_missing += 1;
-                self.last.map(|s| (s.xy, s.yaw, s.roll))
+        // The newest usable frame; a non-finite one is counted and never used.
+        let mut fresh = None;
+        for frame in inbound.mocap.iter().rev() {
+            match pose(frame) {
+                Ok(p) => {
+                    fresh = Some(p);
+                    break;
+                }
+                Err(_) => self.counters.mocap_rejected += 1,
             }
-        };
+        }
+        let pose = fresh.or_else(|| {
+            self.counters.mocap_missing += 1;
+            self.last.map(|s| (s.xy, s.yaw, s.roll))
+        });
         let Some((xy, yaw, roll)) = pose else { bail!("no motion-capture pose has arrived yet: is the mocap stream running?") };
         Ok(Sample { t_us: inbound.telemetry.t_us, xy, yaw, roll })
     }
@@ -286,7 +297,76 @@ fn pose(p: &MocapPose) -> Result<([f64; 2], f64, f64)> {
 
 #[cfg(test)]
 mod tests {
+    use quaid_robot::{LinkError, Telemetry};
+
     use super::*;
+
+    /// A robot that moves +x by `dx` m per command and reports the given current; frame k of
+    /// mocap may be poisoned.
+    struct FakeLink {
+        sent: Vec<ServoCommand>,
+        x: f32,
+        dx: f32,
+        current: f32,
+        poison_at: Option<usize>,
+    }
+
+    impl Link for FakeLink {
+        fn send(&mut self, cmd: &ServoCommand) -> Result<(), LinkError> {
+            self.sent.push(cmd.clone());
+            Ok(())
+        }
+        fn next(&mut self, _: Duration) -> Result<Inbound, LinkError> {
+            let k = self.sent.len();
+            self.x += self.dx;
+            let seq = k as u64;
+            let telemetry = Telemetry { seq, t_us: seq * 50_000, positions: [0.0; 8], current_a: [self.current; 8], last_cmd_seq: seq, imu: None, range: None };
+            let mut frame = MocapPose { seq, t_us: seq * 50_000, position_m: [self.x, 0.0, 0.14], quat_wxyz: [1.0, 0.0, 0.0, 0.0] };
+            if self.poison_at == Some(k) {
+                frame.position_m[0] = f32::NAN;
+            }
+            Ok(Inbound { telemetry, mocap: vec![frame], events: vec![] })
+        }
+    }
+
+    fn env(link: FakeLink) -> RobotEnv {
+        let mut config = TrainConfig::default();
+        config.heading.strategy = crate::config::HeadingStrategy::Yaw;
+        RobotEnv::new(Box::new(link), &config, Duration::from_secs(1))
+    }
+
+    #[test]
+    fn reward_terms_filter_and_refusals() {
+        let mut e = env(FakeLink { sent: vec![], x: 0.0, dx: 0.01, current: 1.0, poison_at: Some(3) });
+        let obs = e.reset(EpisodeKind::Train { steps: 0 }).unwrap();
+        assert_eq!(obs.len(), e.obs_dim());
+        assert_eq!(e.obs_dim(), 14);
+        // 1 cm forward along the heading: r_distance = 1; 8 A drawn, 2 A above the 6 A threshold.
+        let s = e.step(&[1.0; 8]).unwrap();
+        assert!((s.metrics[0] - 1.0).abs() < 1e-4, "{:?}", s.metrics);
+        assert!((s.metrics[4] + 2.0).abs() < 1e-4, "{:?}", s.metrics);
+        assert!((s.reward as f64 - s.metrics[..5].iter().sum::<f64>()).abs() < 1e-5);
+        assert!((s.obs[1] - 1.0).abs() < 1e-4 && (s.obs[2] - 2.0).abs() < 1e-4, "Δd (cm) and current above threshold: {:?}", s.obs);
+        e.step(&[1.0; 8]).unwrap();
+        // The poisoned frame (the third command) is refused and counted; the previous pose is used.
+        assert_eq!(e.counters().mocap_rejected, 1);
+        assert_eq!(e.counters().mocap_missing, 1);
+        // A non-finite action is refused before anything is sent.
+        let before = e.seq;
+        assert!(e.step(&[f32::NAN; 8]).unwrap_err().to_string().contains("non-finite"));
+        assert_eq!(e.seq, before);
+    }
+
+    #[test]
+    fn the_exponential_filter_smooths_the_commands() {
+        let mut e = env(FakeLink { sent: vec![], x: 0.0, dx: 0.0, current: 0.0, poison_at: None });
+        e.reset(EpisodeKind::Train { steps: 0 }).unwrap();
+        for _ in 0..3 {
+            e.step(&[1.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).unwrap();
+        }
+        assert_eq!(e.filtered[0], 0.875);
+        assert_eq!(e.filtered[1], -0.875);
+    }
 
     #[test]
     fn angles_wrap_into_minus_pi_pi() {

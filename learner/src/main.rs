@@ -160,7 +160,7 @@ fn train(args: TrainArgs) -> Result<()> {
         );
     }
     let counters = env.counters();
-    println!("link: {} mocap gaps, {} unacknowledged commands, {} interventions", counters.mocap_missing, counters.unacknowledged, counters.interventions);
+    println!("link: {} mocap gaps, {} mocap frames refused, {} unacknowledged commands, {} interventions", counters.mocap_missing, counters.mocap_rejected, counters.unacknowledged, counters.interventions);
     println!("run saved in {}", out.display());
     Ok(())
 }

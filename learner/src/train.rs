@@ -65,6 +65,8 @@ pub struct RunSummary {
     pub best: Option<TestRound>,
     pub last: Option<TestRound>,
     pub out: PathBuf,
+    /// Why the run stopped early (the link or the robot failed), if it did.
+    pub error: Option<String>,
 }
 
 /// Trains on `env` and writes the run into `out`: `config.toml`, `episodes.csv`, `updates.csv`,
@@ -98,40 +100,59 @@ pub fn train(config: &TrainConfig, env: &mut dyn Environment, out: &Path, option
     let (mut best, mut last): (Option<TestRound>, Option<TestRound>) = (None, None);
     let mut interventions = 0.0;
     let intervention_col = metric_names.iter().position(|n| *n == "interventions");
-    while step < total {
-        let start_step = step;
-        let limit = config.run.episode_steps.min((total - step) as usize);
-        let mut agent = Explorer { learner: &mut learner, step: &mut step, rng: &mut rng, noise, act_dim, config };
-        let record = run_episode(env, &encoder, EpisodeKind::Train { steps: start_step }, limit, episode, start_step, &mut agent)?;
-        if let Some(i) = intervention_col {
-            interventions += record.metrics[i];
-        }
-        write_episode(&mut episodes_csv, &record)?;
-        bar.set_position(step);
-        bar.set_message(format!("episode {} return {:.1} interventions {interventions}", episode + 1, record.ret));
-        episode += 1;
-        if episode % config.run.test_every == 0 || step >= total {
-            let round = test_round(config, env, &encoder, &mut learner, episode, step, &mut episodes_csv, &metric_names)?;
-            write_row(&mut tests_csv, step, &round)?;
-            learner.save(&out.join("checkpoints/latest"), &encoder, step, &round)?;
-            let improved = best.as_ref().is_none_or(|b| round.mean_return > b.mean_return);
-            if improved {
-                learner.save(&out.join("checkpoints/best"), &encoder, step, &round)?;
-                best = Some(round.clone());
+    let mut run = || -> Result<()> {
+        while step < total {
+            let start_step = step;
+            let limit = config.run.episode_steps.min((total - step) as usize);
+            let mut agent = Explorer { learner: &mut learner, step: &mut step, rng: &mut rng, noise, act_dim, config };
+            let record = run_episode(env, &encoder, EpisodeKind::Train { steps: start_step }, limit, episode, start_step, &mut agent)?;
+            write_episode(&mut episodes_csv, &record)?;
+            if let Some(i) = intervention_col {
+                interventions += record.metrics[i];
             }
-            bar.println(format!(
-                "step {step:>7}  test return {:>8.2}{}  {}",
-                round.mean_return,
-                if improved { " (best)" } else { "       " },
-                round.metrics.iter().map(|(n, v)| format!("{n} {v:.3}")).collect::<Vec<_>>().join("  ")
-            ));
-            last = Some(round);
+            bar.set_position(step);
+            bar.set_message(format!("episode {} return {:.1} interventions {interventions}", episode + 1, record.ret));
+            episode += 1;
+            if episode % config.run.test_every == 0 || step >= total {
+                let round = test_round(config, env, &encoder, &mut learner, episode, step, &mut episodes_csv, &metric_names)?;
+                write_row(&mut tests_csv, step, &round)?;
+                learner.save(&out.join("checkpoints/latest"), &encoder, step, Some(&round))?;
+                let improved = best.as_ref().is_none_or(|b| round.mean_return > b.mean_return);
+                if improved {
+                    learner.save(&out.join("checkpoints/best"), &encoder, step, Some(&round))?;
+                    best = Some(round.clone());
+                }
+                bar.println(format!(
+                    "step {step:>7}  test return {:>8.2}{}  {}",
+                    round.mean_return,
+                    if improved { " (best)" } else { "       " },
+                    round.metrics.iter().map(|(n, v)| format!("{n} {v:.3}")).collect::<Vec<_>>().join("  ")
+                ));
+                last = Some(round);
+            }
         }
+        Ok(())
+    };
+    let outcome = run();
+    if let Err(e) = outcome {
+        // The robot or the link failed: keep what was learned, say where it is.
+        bar.finish_and_clear();
+        let dir = out.join("checkpoints/interrupted");
+        let saved = learner.save(&dir, &encoder, step, None);
+        let updates = learner.finish().unwrap_or(0);
+        let wall_s = began.elapsed().as_secs_f64();
+        let summary = RunSummary { steps: step, episodes: episode, updates, wall_s, steps_per_s: step as f64 / wall_s, best, last, out: out.to_path_buf(), error: Some(format!("{e:#}")) };
+        std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
+        let kept = match saved {
+            Ok(()) => format!("the networks are saved in {}", dir.display()),
+            Err(s) => format!("saving the networks failed too: {s:#}"),
+        };
+        return Err(e.context(format!("training stopped at step {step} (episode {episode}); {kept}")));
     }
     bar.finish_and_clear();
     let updates = learner.finish()?;
     let wall_s = began.elapsed().as_secs_f64();
-    let summary = RunSummary { steps: step, episodes: episode, updates, wall_s, steps_per_s: step as f64 / wall_s, best, last, out: out.to_path_buf() };
+    let summary = RunSummary { steps: step, episodes: episode, updates, wall_s, steps_per_s: step as f64 / wall_s, best, last, out: out.to_path_buf(), error: None };
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
     Ok(summary)
 }
@@ -268,10 +289,10 @@ struct CheckpointMeta<'a> {
     step: u64,
     updates: u64,
     encoder_hidden: usize,
-    test: &'a TestRound,
+    test: Option<&'a TestRound>,
 }
 
-fn save_checkpoint(td3: &Td3, encoder: &GruEncoder, dir: &Path, step: u64, round: &TestRound) -> Result<()> {
+fn save_checkpoint(td3: &Td3, encoder: &GruEncoder, dir: &Path, step: u64, round: Option<&TestRound>) -> Result<()> {
     // Written beside the old checkpoint, then swapped in: a crash never leaves half of one.
     let tmp = dir.with_extension("tmp");
     if let Some(parent) = dir.parent() {
@@ -379,7 +400,7 @@ impl Learner {
         }
     }
 
-    fn save(&mut self, dir: &Path, encoder: &GruEncoder, step: u64, round: &TestRound) -> Result<()> {
+    fn save(&mut self, dir: &Path, encoder: &GruEncoder, step: u64, round: Option<&TestRound>) -> Result<()> {
         match self {
             Learner::Sync(l) => save_checkpoint(&l.td3, encoder, dir, step, round),
             Learner::Concurrent(c) => {
@@ -436,8 +457,8 @@ fn learner_thread(mut l: SyncLearner, rx: Receiver<ToLearner>, policy: Arc<Mutex
                 }
             }
             ToLearner::Save { dir, encoder_path, meta, reply } => {
-                let (step, round): (u64, TestRound) = serde_json::from_str(&meta)?;
-                let saved = save_checkpoint(&l.td3, &empty_encoder(), &dir, step, &round).and_then(|_| {
+                let (step, round): (u64, Option<TestRound>) = serde_json::from_str(&meta)?;
+                let saved = save_checkpoint(&l.td3, &empty_encoder(), &dir, step, round.as_ref()).and_then(|_| {
                     std::fs::rename(&encoder_path, dir.join("encoder.bpk")).with_context(|| format!("moving the encoder into {}", dir.display()))?;
                     Ok(())
                 });

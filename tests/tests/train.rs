@@ -54,6 +54,33 @@ impl Environment for Reach {
     }
 }
 
+/// The reaching task, until the "robot" is lost after `fail_at` steps.
+struct Failing {
+    inner: Reach,
+    steps: usize,
+    fail_at: usize,
+}
+
+impl Environment for Failing {
+    fn obs_dim(&self) -> usize {
+        2
+    }
+    fn act_dim(&self) -> usize {
+        2
+    }
+    fn metrics(&self) -> &'static [(&'static str, Agg)] {
+        self.inner.metrics()
+    }
+    fn reset(&mut self, kind: EpisodeKind) -> Result<Vec<f32>> {
+        self.inner.reset(kind)
+    }
+    fn step(&mut self, a: &[f32]) -> Result<Step> {
+        self.steps += 1;
+        anyhow::ensure!(self.steps < self.fail_at, "no telemetry from the robot within 1s");
+        self.inner.step(a)
+    }
+}
+
 fn out_dir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("quaid-test-{name}-{}", std::process::id()));
     std::fs::remove_dir_all(&dir).ok();
@@ -199,4 +226,22 @@ fn training_through_mosquitto_to_the_twin_is_the_in_process_run() {
     for d in [local, remote] {
         std::fs::remove_dir_all(d).ok();
     }
+}
+
+#[test]
+fn a_lost_robot_stops_the_run_with_a_clear_error_and_keeps_what_was_learned() {
+    let config = config(SMALL);
+    let out = out_dir("lost");
+    let mut env = Failing { inner: Reach { x: [0.0; 2], rng: 9 }, steps: 0, fail_at: 700 };
+    let err = format!("{:#}", train(&config, &mut env, &out, &TrainOptions::default()).unwrap_err());
+    assert!(err.contains("no telemetry from the robot") && err.contains("training stopped at step"), "{err}");
+    for f in ["actor.bpk", "critic.bpk", "encoder.bpk", "meta.json"] {
+        assert!(out.join("checkpoints/interrupted").join(f).is_file(), "{f}");
+    }
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert!(summary["error"].as_str().unwrap().contains("no telemetry"));
+    assert!(summary["steps"].as_u64().unwrap() >= 600, "{summary}");
+    // Episodes finished before the failure are all in the log.
+    assert!(std::fs::read_to_string(out.join("episodes.csv")).unwrap().lines().count() > 20);
+    std::fs::remove_dir_all(out).ok();
 }
