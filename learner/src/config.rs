@@ -94,6 +94,8 @@ pub struct RewardWeights {
     pub yaw: f64,
     pub roll: f64,
     pub current: f64,
+    /// Penalty for a fall (an intervention of kind `fell`), which also ends the episode.
+    pub fall: f64,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -175,7 +177,7 @@ impl TrainConfig {
             bail!("[observation] switches every part off: the policy would be blind");
         }
         let w = &self.reward;
-        for (name, v) in [("distance", w.distance), ("yaw_change", w.yaw_change), ("yaw", w.yaw), ("roll", w.roll), ("current", w.current)] {
+        for (name, v) in [("distance", w.distance), ("yaw_change", w.yaw_change), ("yaw", w.yaw), ("roll", w.roll), ("current", w.current), ("fall", w.fall)] {
             ensure!(v.is_finite(), "reward.{name} must be a finite number, got {v}");
         }
         ensure!((0.0..1.0).contains(&self.action.filter), "action.filter (c) must be in [0, 1), got {}", self.action.filter);

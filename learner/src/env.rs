@@ -10,7 +10,7 @@ use std::f64::consts::PI;
 use std::time::{Duration, Instant};
 
 use anyhow::{Result, bail, ensure};
-use quaid_robot::{Inbound, Link, MocapPose, NUM_SERVOS, ServoCommand};
+use quaid_robot::{Inbound, InterventionKind, Link, MocapPose, NUM_SERVOS, ServoCommand};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -102,6 +102,7 @@ pub const ROBOT_METRICS: &[(&str, Agg)] = &[
     ("r_yaw", Agg::Sum),
     ("r_roll", Agg::Sum),
     ("r_current", Agg::Sum),
+    ("r_fall", Agg::Sum),
     ("distance_m", Agg::Sum),
     ("yaw_error_abs_rad", Agg::Mean),
     ("interventions", Agg::Sum),
@@ -257,17 +258,23 @@ impl Environment for RobotEnv {
         let current = self.current_above_threshold(&inbound.telemetry.current_a);
         let obs = self.observe(&now, &prev, &inbound.telemetry.positions, current);
         if !inbound.events.is_empty() {
+            // The robot was picked up and put back: nothing of this step's motion is real. A fall
+            // ends the episode as a terminal state with the fall penalty; leaving the platform
+            // (what a good walker does) only cuts the episode short.
             self.counters.interventions += inbound.events.len() as u64;
+            let fell = inbound.events.iter().any(|e| e.kind == InterventionKind::Fell);
+            let reward = if fell { -self.weights.fall } else { 0.0 };
             let mut metrics = vec![0.0; ROBOT_METRICS.len()];
-            metrics[7] = inbound.events.len() as f64;
-            metrics[6] = wrap(now.yaw - self.heading).abs();
-            return Ok(Step { obs, reward: 0.0, terminal: false, truncated: true, metrics });
+            metrics[5] = reward;
+            metrics[7] = wrap(now.yaw - self.heading).abs();
+            metrics[8] = inbound.events.len() as f64;
+            return Ok(Step { obs, reward: reward as f32, terminal: fell, truncated: !fell, metrics });
         }
         let w = &self.weights;
         let d = along(&now, &prev, self.heading);
         let err = wrap(now.yaw - self.heading).abs();
         let dyaw = wrap(prev.yaw - self.heading).abs() - err;
-        let terms = [w.distance * d * 100.0, w.yaw_change * dyaw, -w.yaw * err, -w.roll * now.roll.abs(), -w.current * current];
+        let terms = [w.distance * d * 100.0, w.yaw_change * dyaw, -w.yaw * err, -w.roll * now.roll.abs(), -w.current * current, 0.0];
         let reward = terms.iter().sum::<f64>() as f32;
         let mut metrics = terms.to_vec();
         metrics.extend([d, err, 0.0]);

@@ -160,17 +160,18 @@ fn a_short_run_on_the_twin_writes_logs_and_checkpoints_and_repeats_exactly() {
     assert_eq!(summary.updates, 101, "one update per step after the warm-up");
     let episodes = std::fs::read_to_string(a.join("episodes.csv")).unwrap();
     let header = episodes.lines().next().unwrap();
-    assert_eq!(header, "kind,episode,start_step,steps,return,r_distance,r_yaw_change,r_yaw,r_roll,r_current,distance_m,yaw_error_abs_rad,interventions");
+    assert_eq!(header, "kind,episode,start_step,steps,return,r_distance,r_yaw_change,r_yaw,r_roll,r_current,r_fall,distance_m,yaw_error_abs_rad,interventions");
     // Every step is learned from except the ones an intervention cut short (they end the episode).
     let train_rows: Vec<Vec<f64>> = episodes.lines().filter(|l| l.starts_with("train")).map(|l| l.split(',').skip(1).map(|x| x.parse().unwrap()).collect()).collect();
-    let (steps, cut): (f64, f64) = train_rows.iter().fold((0.0, 0.0), |(s, c), r| (s + r[2], c + r[11]));
+    // A fall is learned from (terminal, penalised); leaving the platform is not.
+    let (steps, cut): (f64, f64) = train_rows.iter().fold((0.0, 0.0), |(s, c), r| (s + r[2], c + r[12] - (r[9] < 0.0) as u8 as f64));
     assert_eq!(steps - cut, 200.0, "{episodes}");
     assert!(train_rows.len() >= 4);
     assert_eq!(episodes.lines().filter(|l| l.starts_with("test")).count(), train_rows.len().div_ceil(2), "a test episode every 2 training episodes and at the end");
     // Each row's return is the sum of its named reward terms.
     for line in episodes.lines().skip(1) {
         let v: Vec<f64> = line.split(',').skip(4).map(|x| x.parse().unwrap()).collect();
-        assert!((v[0] - v[1..6].iter().sum::<f64>()).abs() < 1e-3, "{line}");
+        assert!((v[0] - v[1..7].iter().sum::<f64>()).abs() < 1e-3, "{line}");
     }
     let updates = std::fs::read_to_string(a.join("updates.csv")).unwrap();
     assert_eq!(updates.lines().count(), 102);
