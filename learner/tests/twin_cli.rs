@@ -98,3 +98,48 @@ fn the_twin_binary_logs_each_kind_of_bad_input_once() {
         assert!(logged.iter().any(|l| l.contains(kind)), "{kind} not logged:\n{stderr}");
     }
 }
+
+#[test]
+fn killing_the_training_process_trips_the_twins_watchdog_and_nothing_late_is_applied() {
+    use quaid_robot::WatchdogState;
+    use quaid_sim::device::Clock;
+    use quaid_tests::DeviceThread;
+
+    let broker = Broker::start();
+    let robot = "kill-0";
+    let device = DeviceThread::start(&broker, robot, twin_config("[device]\nwatchdog = \"limp\"\nwatchdog_ms = 200"), Clock::Realtime);
+    let dir = std::env::temp_dir().join(format!("quaid-kill-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("robot.toml");
+    let link = format!("[link]\nkind = \"mqtt\"\nbroker = \"{}\"\nrobot = \"{robot}\"\nusername = \"trainer\"\npassword_env = \"QUAID_TEST_PW\"\n", broker.url());
+    std::fs::write(&config, format!("[run]\nepisode_steps = 100\n{link}")).unwrap();
+    // The real trainer, on the real-time twin through Mosquitto, as it would drive the hardware.
+    let mut trainer = Command::new(env!("CARGO_BIN_EXE_quaid"))
+        .args(["train", "--quiet", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(dir.join("run"))
+        .env("QUAID_TEST_PW", password("trainer"))
+        .stderr(Stdio::null())
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("quaid train starts");
+    let mut observer = Observer::connect(&broker.config("observer"), robot, "test-kill");
+    let running = observer.status_until(Duration::from_secs(20), |s| s.commands.applied >= 20);
+    assert_eq!(running.watchdog, WatchdogState::Ok);
+    trainer.kill().unwrap();
+    let killed = Instant::now();
+    trainer.wait().unwrap();
+    let tripped = observer.status_until(WAIT, |s| s.watchdog != WatchdogState::Ok);
+    let latency = killed.elapsed();
+    assert_eq!(tripped.watchdog, WatchdogState::Limp);
+    assert!(latency <= Duration::from_millis(400), "the watchdog took {latency:?} (timeout 200 ms)");
+    // Nothing arrives after the trainer's death, and nothing late is applied.
+    std::thread::sleep(Duration::from_millis(500));
+    let report = device.stop();
+    assert_eq!(report.status.commands.applied, tripped.commands.applied, "{:?}", report.status.commands);
+    assert!(report.twin.is_limp());
+    eprintln!("watchdog tripped {latency:?} after the trainer was killed; {} commands applied", tripped.commands.applied);
+    std::fs::remove_dir_all(dir).ok();
+}
