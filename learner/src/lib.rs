@@ -4,6 +4,7 @@
 pub mod config;
 pub mod env;
 pub mod heading;
+pub mod plot;
 pub mod replay;
 pub mod train;
 

@@ -24,6 +24,7 @@ use serde::Serialize;
 
 use crate::config::{Schedule, TrainConfig};
 use crate::env::{Agg, EpisodeKind, Environment};
+use crate::plot::Series;
 use crate::replay::Replay;
 
 /// Overrides from the command line.
@@ -100,6 +101,7 @@ pub fn train(config: &TrainConfig, env: &mut dyn Environment, out: &Path, option
     let (mut best, mut last): (Option<TestRound>, Option<TestRound>) = (None, None);
     let mut interventions = 0.0;
     let intervention_col = metric_names.iter().position(|n| *n == "interventions");
+    let mut curve: Vec<TestRound> = Vec::new();
     let mut run = || -> Result<()> {
         while step < total {
             let start_step = step;
@@ -116,6 +118,8 @@ pub fn train(config: &TrainConfig, env: &mut dyn Environment, out: &Path, option
             if episode % config.run.test_every == 0 || step >= total {
                 let round = test_round(config, env, &encoder, &mut learner, episode, step, &mut episodes_csv, &metric_names)?;
                 write_row(&mut tests_csv, step, &round)?;
+                curve.push(round.clone());
+                std::fs::write(out.join("learning_curve.svg"), learning_curve(&curve))?;
                 learner.save(&out.join("checkpoints/latest"), &encoder, step, Some(&round))?;
                 let improved = best.as_ref().is_none_or(|b| round.mean_return > b.mean_return);
                 if improved {
@@ -260,6 +264,17 @@ fn test_round(config: &TrainConfig, env: &mut dyn Environment, encoder: &GruEnco
         mean_return: records.iter().map(|r| r.ret).sum::<f64>() / n,
         metrics: names.iter().enumerate().map(|(i, name)| (name.to_string(), records.iter().map(|r| r.metrics[i]).sum::<f64>() / n)).collect(),
     })
+}
+
+/// Mean test return and each test metric against training steps.
+fn learning_curve(rounds: &[TestRound]) -> String {
+    let mut panels = vec![Series { title: "mean test return".into(), points: rounds.iter().map(|r| (r.after_step as f64, r.mean_return)).collect() }];
+    for (i, (name, _)) in rounds.first().map(|r| r.metrics.clone()).unwrap_or_default().iter().enumerate() {
+        if !name.starts_with("r_") {
+            panels.push(Series { title: name.clone(), points: rounds.iter().map(|r| (r.after_step as f64, r.metrics[i].1)).collect() });
+        }
+    }
+    crate::plot::svg("training steps", &panels)
 }
 
 fn csv(dir: &Path, name: &str, header: &str) -> Result<BufWriter<File>> {
