@@ -26,6 +26,11 @@ enum Command {
     Train(TrainArgs),
     /// Run the twin as a networked robot: the device side of robot/PROTOCOL.md over MQTT.
     Twin(TwinArgs),
+    /// Draw a run's learning curve (its tests.csv) as RUN/learning_curve.svg.
+    Plot {
+        /// The run directory.
+        run: PathBuf,
+    },
 }
 
 #[derive(clap::Args)]
@@ -122,6 +127,13 @@ fn main() -> Result<()> {
         Command::Sim(args) => sim(args),
         Command::Train(args) => train(args),
         Command::Twin(args) => twin(args),
+        Command::Plot { run } => {
+            let rounds = quaid_learner::train::read_tests(&run.join("tests.csv"))?;
+            let out = run.join("learning_curve.svg");
+            std::fs::write(&out, quaid_learner::train::learning_curve(&rounds)).with_context(|| format!("writing {}", out.display()))?;
+            println!("{} test rounds drawn in {}", rounds.len(), out.display());
+            Ok(())
+        }
     }
 }
 

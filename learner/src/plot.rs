@@ -32,7 +32,7 @@ pub fn svg(x_label: &str, panels: &[Series]) -> String {
             let _ = write!(s, r#"<text x="{}" y="{anchor}" text-anchor="end">{}</text>"#, left - 4.0, label(y));
         }
         if y0 < 0.0 && y1 > 0.0 {
-            let _ = write!(s, r##"<line x1="{left}" x2="{right}" y1="{0}" y2="{0}" stroke="#ccc"/>"##, py(0.0));
+            let _ = write!(s, r##"<line x1="{left}" x2="{right}" y1="{0:.1}" y2="{0:.1}" stroke="#ccc"/>"##, py(0.0));
         }
         let line: Vec<String> = finite.iter().map(|&(x, y)| format!("{:.1},{:.1}", px(x), py(y))).collect();
         let _ = write!(s, r##"<polyline points="{}" fill="none" stroke="#1f5fa8" stroke-width="1.5"/>"##, line.join(" "));
@@ -57,7 +57,11 @@ fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
 }
 
 fn label(v: f64) -> String {
-    if v.abs() >= 1000.0 { format!("{:.0}k", v / 1000.0) } else { format!("{v:.2}") }
+    match v.abs() {
+        a if a >= 1000.0 => format!("{:.0}k", v / 1000.0),
+        a if a >= 10.0 => format!("{v:.1}"),
+        _ => format!("{v:.3}"),
+    }
 }
 
 #[cfg(test)]

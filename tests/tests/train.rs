@@ -223,6 +223,9 @@ fn training_through_mosquitto_to_the_twin_is_the_in_process_run() {
         assert_eq!(std::fs::read_to_string(local.join(file)).unwrap(), std::fs::read_to_string(remote.join(file)).unwrap(), "{file} differs between the in-process and the MQTT link");
     }
     let saved = std::fs::read_to_string(remote.join("config.toml")).unwrap();
+    // The learning curve reads back from tests.csv and draws the same SVG the run wrote.
+    let rounds = quaid_learner::train::read_tests(&remote.join("tests.csv")).unwrap();
+    assert_eq!(quaid_learner::train::learning_curve(&rounds), std::fs::read_to_string(remote.join("learning_curve.svg")).unwrap());
     assert!(!saved.contains(&password("trainer")), "the broker password is not saved with the run");
     for d in [local, remote] {
         std::fs::remove_dir_all(d).ok();
