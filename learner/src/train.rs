@@ -82,9 +82,10 @@ pub fn train(config: &TrainConfig, env: &mut dyn Environment, out: &Path, option
     let td3 = Td3::new(config.td3.clone(), state_dim, act_dim, config.seed, &device);
     let updates_csv = csv(out, "updates.csv", "update,step,critic_loss,actor_loss,q_mean")?;
     let replay = Replay::new(config.run.replay_capacity, state_dim, act_dim);
+    let sync = SyncLearner { td3, replay, rng: ChaCha8Rng::seed_from_u64(config.seed ^ 0x5a_4d1e), credit: 0.0, log: updates_csv, config: config.clone() };
     let mut learner = match config.run.schedule {
-        Schedule::Sync => Learner::Sync(SyncLearner { td3, replay, rng: ChaCha8Rng::seed_from_u64(config.seed ^ 0x5a_4d1e), credit: 0.0, log: updates_csv, config: config.clone() }),
-        Schedule::Concurrent => Learner::concurrent(td3, replay, updates_csv, config.clone()),
+        Schedule::Sync => Learner::Sync(sync),
+        Schedule::Concurrent => Learner::concurrent(sync),
     };
     let metric_names: Vec<&str> = env.metrics().iter().map(|(n, _)| *n).collect();
     let header = format!("kind,episode,start_step,steps,return,{}", metric_names.join(","));
@@ -374,7 +375,7 @@ impl SyncLearner {
 
 enum ToLearner {
     Transition { s: Vec<f32>, a: Vec<f32>, r: f32, s2: Vec<f32>, done: bool, step: u64 },
-    Save { dir: PathBuf, encoder_path: PathBuf, meta: String, reply: SyncSender<Result<()>> },
+    Save { dir: PathBuf, encoder_path: PathBuf, step: u64, round: Option<TestRound>, reply: SyncSender<Result<()>> },
 }
 
 /// The learner on its own thread: it owns the replay buffer and the networks, and publishes a
@@ -393,15 +394,15 @@ enum Learner {
 }
 
 impl Learner {
-    fn concurrent(td3: Td3, replay: Replay, log: BufWriter<File>, config: TrainConfig) -> Self {
+    fn concurrent(learner: SyncLearner) -> Self {
         let (tx, rx) = sync_channel::<ToLearner>(1 << 16);
-        let local = (0, td3.policy());
-        let device = td3.device().clone();
+        let local = (0, learner.td3.policy());
+        let device = learner.td3.device().clone();
         let policy = Arc::new(Mutex::new((0, None)));
         let shared = policy.clone();
         let handle = std::thread::Builder::new()
             .name("quaid-learner".into())
-            .spawn(move || learner_thread(SyncLearner { td3, replay, rng: ChaCha8Rng::seed_from_u64(config.seed ^ 0x5a_4d1e), credit: 0.0, log, config }, rx, shared))
+            .spawn(move || learner_thread(learner, rx, shared))
             .expect("spawning the learner thread");
         Learner::Concurrent(ConcurrentLearner { tx: Some(tx), policy, local, device, handle: Some(handle) })
     }
@@ -442,8 +443,8 @@ impl Learner {
                 }
                 encoder.save(&encoder_path)?;
                 let (reply, answer) = sync_channel(1);
-                let meta = serde_json::to_string(&(step, round))?;
-                c.tx.as_ref().expect("learner running").send(ToLearner::Save { dir: dir.to_path_buf(), encoder_path, meta, reply }).map_err(|_| c.join_error())?;
+                let save = ToLearner::Save { dir: dir.to_path_buf(), encoder_path, step, round: round.cloned(), reply };
+                c.tx.as_ref().expect("learner running").send(save).map_err(|_| c.join_error())?;
                 answer.recv().map_err(|_| c.join_error())?
             }
         }
@@ -487,8 +488,7 @@ fn learner_thread(mut l: SyncLearner, rx: Receiver<ToLearner>, policy: Arc<Mutex
                     l.credit += l.config.run.updates_per_step;
                 }
             }
-            ToLearner::Save { dir, encoder_path, meta, reply } => {
-                let (step, round): (u64, Option<TestRound>) = serde_json::from_str(&meta)?;
+            ToLearner::Save { dir, encoder_path, step, round, reply } => {
                 let saved = save_checkpoint(&l.td3, &empty_encoder(), &dir, step, round.as_ref()).and_then(|_| {
                     std::fs::rename(&encoder_path, dir.join("encoder.bpk")).with_context(|| format!("moving the encoder into {}", dir.display()))?;
                     Ok(())
