@@ -51,6 +51,18 @@ pub struct RunConfig {
     pub test_every: usize,
     pub test_heading_offsets_deg: Vec<f64>,
     pub backend: Backend,
+    /// What a training episode does when the robot leaves the platform and is put back.
+    pub after_exit: AfterExit,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AfterExit {
+    /// The episode ends there (cut short, not terminal).
+    EndEpisode,
+    /// The episode goes on from where the robot was put down, toward the same heading (the
+    /// step across the re-placement is not learned from). Test episodes always end.
+    Continue,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -82,6 +94,10 @@ pub struct ObservationConfig {
     pub distance: bool,
     pub current: bool,
     pub yaw_error: bool,
+    /// 0: the yaw error is observed in rad. > 0: as tanh(error / this), so that an error larger
+    /// than any seen in training (yaw resets only see drift) reads as "a large error", not as an
+    /// extrapolation: not in the paper.
+    pub yaw_error_squash_deg: f64,
     pub yaw_change: bool,
     pub roll: bool,
     pub servo_positions: bool,
@@ -198,6 +214,7 @@ impl TrainConfig {
         ensure!(self.observation.current_threshold_a.is_finite() && self.observation.current_threshold_a >= 0.0, "observation.current_threshold_a must be ≥ 0 A, got {}", self.observation.current_threshold_a);
         let o = &self.observation;
         ensure!(o.clock_hz.is_finite() && o.clock_hz > 0.0 && o.clock_hz <= 10.0, "observation.clock_hz must be in (0, 10] Hz, got {}", o.clock_hz);
+        ensure!(o.yaw_error_squash_deg.is_finite() && (0.0..=180.0).contains(&o.yaw_error_squash_deg), "observation.yaw_error_squash_deg must be in [0, 180]°, got {}", o.yaw_error_squash_deg);
         if ![o.time_since_action, o.distance, o.current, o.yaw_error, o.yaw_change, o.roll, o.servo_positions, o.filtered_action, o.clock].contains(&true) {
             bail!("[observation] switches every part off: the policy would be blind");
         }

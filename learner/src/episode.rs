@@ -128,7 +128,9 @@ pub(crate) fn run_episode(
         }
         h = encoder.step(&step.obs, &h);
         let next = [step.obs.as_slice(), &h].concat();
-        agent.learn(&state, &action, step.reward, &next, step.terminal)?;
+        if !step.replaced {
+            agent.learn(&state, &action, step.reward, &next, step.terminal)?;
+        }
         if step.terminal {
             break;
         }

@@ -2,8 +2,7 @@
 //! (`concurrent`, the learner as a service that transitions are sent to and that publishes
 //! policy snapshots).
 
-use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
 use std::sync::{Arc, Mutex};
@@ -13,6 +12,7 @@ use anyhow::{Context, Result, anyhow};
 use quaid_models::burn::prelude::Device;
 use quaid_models::{Actor, GruEncoder, Td3, td3};
 use rand_chacha::ChaCha8Rng;
+use rand::SeedableRng;
 
 use crate::checkpoint::save_checkpoint;
 use crate::config::TrainConfig;
@@ -24,13 +24,13 @@ pub(crate) struct SyncLearner {
     replay: Replay,
     rng: ChaCha8Rng,
     credit: f64,
-    log: BufWriter<File>,
+    log: Box<dyn Write + Send>,
     config: TrainConfig,
 }
 
 impl SyncLearner {
     /// A learner that logs its updates to `log` (`updates.csv`).
-    pub(crate) fn new(td3: Td3, replay: Replay, rng: ChaCha8Rng, log: BufWriter<File>, config: TrainConfig) -> Self {
+    pub(crate) fn new(td3: Td3, replay: Replay, rng: ChaCha8Rng, log: Box<dyn Write + Send>, config: TrainConfig) -> Self {
         Self { td3, replay, rng, credit: 0.0, log, config }
     }
 
@@ -59,79 +59,152 @@ impl SyncLearner {
 }
 
 enum ToLearner {
-    Transition { s: Vec<f32>, a: Vec<f32>, r: f32, s2: Vec<f32>, done: bool, step: u64 },
+    Transition { s: Vec<f32>, a: Vec<f32>, r: f32, s2: Vec<f32>, done: bool },
     Save { dir: PathBuf, encoder_path: PathBuf, step: u64, round: Option<TestRound>, reply: SyncSender<Result<()>> },
+    Stop,
 }
 
-/// The learner on its own thread: it owns the replay buffer and the networks, and publishes a
-/// fresh policy snapshot after every actor update. The control loop never waits for it.
-pub(crate) struct ConcurrentLearner {
-    tx: Option<SyncSender<ToLearner>>,
-    policy: Arc<Mutex<(u64, Option<Actor>)>>,
-    local: (u64, Actor),
+/// The newest policy, shared by the learner thread with every [`PolicySnapshots`].
+type Board = Arc<Mutex<(u64, Actor)>>;
+
+/// The learner as a service, on its own thread: it owns the replay buffer and the networks,
+/// takes transitions from any number of robot loops ([`TransitionSender`], one per loop) and
+/// publishes a policy snapshot after every actor update ([`PolicySnapshots`], one per loop).
+/// Senders never wait for updates. Its warm-up and `updates_per_step` count the transitions it
+/// has received from all senders together; `updates.csv`'s step column is that count.
+pub struct LearnerService {
+    tx: SyncSender<ToLearner>,
+    board: Board,
     device: Device,
     handle: Option<JoinHandle<Result<u64>>>,
 }
 
-pub(crate) enum Learner {
-    Sync(SyncLearner),
-    Concurrent(ConcurrentLearner),
+/// Sends transitions to a [`LearnerService`]; clone one for each robot loop.
+#[derive(Clone)]
+pub struct TransitionSender(SyncSender<ToLearner>);
+
+/// A robot loop's view of the newest policy of a [`LearnerService`].
+#[derive(Clone)]
+pub struct PolicySnapshots {
+    board: Board,
+    local: (u64, Actor),
+    device: Device,
 }
 
-impl Learner {
-    pub(crate) fn concurrent(learner: SyncLearner) -> Self {
+impl LearnerService {
+    /// Starts the service with `td3`'s networks and an empty or filled `replay`; `seed` drives
+    /// minibatch sampling and `log` receives `updates.csv` rows.
+    pub fn start(td3: Td3, replay: Replay, seed: u64, log: Box<dyn Write + Send>, config: TrainConfig) -> Self {
+        Self::from_learner(SyncLearner::new(td3, replay, ChaCha8Rng::seed_from_u64(seed), log, config))
+    }
+
+    fn from_learner(learner: SyncLearner) -> Self {
         let (tx, rx) = sync_channel::<ToLearner>(1 << 16);
-        let local = (0, learner.td3.policy());
         let device = learner.td3.device().clone();
-        let policy = Arc::new(Mutex::new((0, None)));
-        let shared = policy.clone();
+        let board = Arc::new(Mutex::new((0, learner.td3.policy())));
+        let shared = board.clone();
         let handle = std::thread::Builder::new()
             .name("quaid-learner".into())
             .spawn(move || learner_thread(learner, rx, shared))
             .expect("spawning the learner thread");
-        Learner::Concurrent(ConcurrentLearner { tx: Some(tx), policy, local, device, handle: Some(handle) })
+        Self { tx, board, device, handle: Some(handle) }
+    }
+
+    pub fn sender(&self) -> TransitionSender {
+        TransitionSender(self.tx.clone())
+    }
+
+    pub fn snapshots(&self) -> PolicySnapshots {
+        let local = self.board.lock().map(|b| b.clone()).unwrap_or_else(|p| p.into_inner().clone());
+        PolicySnapshots { board: self.board.clone(), local, device: self.device.clone() }
+    }
+
+    /// Saves the networks (and `encoder`, which lives with the robot loops) into `dir`, in
+    /// order with the transitions sent before.
+    pub fn save(&mut self, dir: &Path, encoder: &GruEncoder, step: u64, round: Option<&TestRound>) -> Result<()> {
+        // The encoder is saved here, the learner thread moves it in beside the networks.
+        let encoder_path = dir.with_extension("encoder.bpk");
+        if let Some(parent) = dir.parent() {
+            std::fs::create_dir_all(parent)?;
+        }
+        encoder.save(&encoder_path)?;
+        let (reply, answer) = sync_channel(1);
+        let save = ToLearner::Save { dir: dir.to_path_buf(), encoder_path, step, round: round.cloned(), reply };
+        self.tx.send(save).map_err(|_| self.join_error())?;
+        answer.recv().map_err(|_| self.join_error())?
+    }
+
+    /// Stops the service after what was sent before; returns how many updates it made.
+    pub fn finish(mut self) -> Result<u64> {
+        let _ = self.tx.send(ToLearner::Stop);
+        self.handle.take().expect("joined once").join().map_err(|_| anyhow!("the learner thread panicked"))?
+    }
+
+    fn join_error(&mut self) -> anyhow::Error {
+        match self.handle.take().map(JoinHandle::join) {
+            Some(Ok(Err(e))) => e.context("the learner thread stopped"),
+            Some(Err(_)) => anyhow!("the learner thread panicked"),
+            _ => anyhow!("the learner thread stopped"),
+        }
+    }
+}
+
+impl TransitionSender {
+    /// Hands a transition to the service (an error once the service has stopped).
+    pub fn send(&self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool) -> Result<()> {
+        let msg = ToLearner::Transition { s: s.to_vec(), a: a.to_vec(), r, s2: s2.to_vec(), done };
+        self.0.send(msg).map_err(|_| anyhow!("the learner service has stopped"))
+    }
+}
+
+impl PolicySnapshots {
+    /// Takes the newest policy if there is one (never waits for the learner); returns its version
+    /// (the number of actor updates behind it).
+    pub fn refresh(&mut self) -> u64 {
+        if let Ok(shared) = self.board.try_lock()
+            && shared.0 > self.local.0
+        {
+            self.local = shared.clone();
+        }
+        self.local.0
+    }
+
+    /// The deterministic action of the newest policy for `state`.
+    pub fn act(&mut self, state: &[f32]) -> Vec<f32> {
+        self.refresh();
+        td3::act(&self.local.1, state, &self.device)
+    }
+}
+
+pub(crate) enum Learner {
+    Sync(SyncLearner),
+    Concurrent { service: LearnerService, sender: TransitionSender, policy: PolicySnapshots },
+}
+
+impl Learner {
+    pub(crate) fn concurrent(learner: SyncLearner) -> Self {
+        let service = LearnerService::from_learner(learner);
+        Learner::Concurrent { sender: service.sender(), policy: service.snapshots(), service }
     }
 
     pub(crate) fn act(&mut self, state: &[f32]) -> Vec<f32> {
         match self {
             Learner::Sync(l) => l.td3.act(state),
-            Learner::Concurrent(c) => {
-                if let Ok(mut shared) = c.policy.try_lock()
-                    && shared.0 > c.local.0
-                    && let Some(actor) = shared.1.take()
-                {
-                    c.local = (shared.0, actor);
-                }
-                td3::act(&c.local.1, state, &c.device)
-            }
+            Learner::Concurrent { policy, .. } => policy.act(state),
         }
     }
 
     pub(crate) fn observe(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool, step: u64) -> Result<()> {
         match self {
             Learner::Sync(l) => l.observe(s, a, r, s2, done, step),
-            Learner::Concurrent(c) => {
-                let msg = ToLearner::Transition { s: s.to_vec(), a: a.to_vec(), r, s2: s2.to_vec(), done, step };
-                c.tx.as_ref().expect("learner running").send(msg).map_err(|_| c.join_error())
-            }
+            Learner::Concurrent { service, sender, .. } => sender.send(s, a, r, s2, done).map_err(|_| service.join_error()),
         }
     }
 
     pub(crate) fn save(&mut self, dir: &Path, encoder: &GruEncoder, step: u64, round: Option<&TestRound>) -> Result<()> {
         match self {
             Learner::Sync(l) => save_checkpoint(&l.td3, encoder, dir, step, round),
-            Learner::Concurrent(c) => {
-                // The encoder lives on the control thread: save it first, the learner moves it in.
-                let encoder_path = dir.with_extension("encoder.bpk");
-                if let Some(parent) = dir.parent() {
-                    std::fs::create_dir_all(parent)?;
-                }
-                encoder.save(&encoder_path)?;
-                let (reply, answer) = sync_channel(1);
-                let save = ToLearner::Save { dir: dir.to_path_buf(), encoder_path, step, round: round.cloned(), reply };
-                c.tx.as_ref().expect("learner running").send(save).map_err(|_| c.join_error())?;
-                answer.recv().map_err(|_| c.join_error())?
-            }
+            Learner::Concurrent { service, .. } => service.save(dir, encoder, step, round),
         }
     }
 
@@ -142,34 +215,22 @@ impl Learner {
                 l.log.flush()?;
                 Ok(l.td3.updates())
             }
-            Learner::Concurrent(mut c) => {
-                drop(c.tx.take());
-                c.handle.take().expect("joined once").join().map_err(|_| anyhow!("the learner thread panicked"))?
-            }
+            Learner::Concurrent { service, .. } => service.finish(),
         }
     }
 }
 
-impl ConcurrentLearner {
-    fn join_error(&mut self) -> anyhow::Error {
-        match self.handle.take().map(JoinHandle::join) {
-            Some(Ok(Err(e))) => e.context("the learner thread stopped"),
-            Some(Err(_)) => anyhow!("the learner thread panicked"),
-            _ => anyhow!("the learner thread stopped"),
-        }
-    }
-}
-
-fn learner_thread(mut l: SyncLearner, rx: Receiver<ToLearner>, policy: Arc<Mutex<(u64, Option<Actor>)>>) -> Result<u64> {
+fn learner_thread(mut l: SyncLearner, rx: Receiver<ToLearner>, board: Board) -> Result<u64> {
     let batch = l.config.td3.batch_size;
     let warmup = l.config.run.warmup_steps as u64;
-    let (mut collected, mut version) = (0u64, 0u64);
-    let handle = |msg: ToLearner, l: &mut SyncLearner, collected: &mut u64| -> Result<()> {
+    let (mut received, mut version) = (0u64, 0u64);
+    // Handles one message; false: stop.
+    let handle = |msg: ToLearner, l: &mut SyncLearner, received: &mut u64| -> bool {
         match msg {
-            ToLearner::Transition { s, a, r, s2, done, step } => {
+            ToLearner::Transition { s, a, r, s2, done } => {
                 l.replay.push(&s, &a, r, &s2, done);
-                *collected = step;
-                if step >= warmup && l.replay.len() >= batch {
+                *received += 1;
+                if *received >= warmup && l.replay.len() >= batch {
                     l.credit += l.config.run.updates_per_step;
                 }
             }
@@ -183,8 +244,9 @@ fn learner_thread(mut l: SyncLearner, rx: Receiver<ToLearner>, policy: Arc<Mutex
                 });
                 let _ = reply.send(saved);
             }
+            ToLearner::Stop => return false,
         }
-        Ok(())
+        true
     };
     loop {
         // Take everything that has arrived; block only when there is no update to do.
@@ -201,13 +263,15 @@ fn learner_thread(mut l: SyncLearner, rx: Receiver<ToLearner>, policy: Arc<Mutex
                     Err(_) => return finish_thread(l),
                 }
             };
-            handle(msg, &mut l, &mut collected)?;
+            if !handle(msg, &mut l, &mut received) {
+                return finish_thread(l);
+            }
         }
-        let stats = l.update(collected)?;
+        let stats = l.update(received)?;
         if stats.actor_loss.is_some() {
             version += 1;
-            if let Ok(mut shared) = policy.lock() {
-                *shared = (version, Some(l.td3.policy()));
+            if let Ok(mut shared) = board.lock() {
+                *shared = (version, l.td3.policy());
             }
         }
     }

@@ -23,4 +23,5 @@ pub use error::LearnerError;
 pub use env::{Environment, RobotEnv};
 pub use episode::{EpisodeRecord, TestRound};
 pub use eval::{Evaluation, evaluate};
+pub use learner::{LearnerService, PolicySnapshots, TransitionSender};
 pub use train::{RunSummary, TrainOptions, train};

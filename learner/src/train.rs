@@ -59,7 +59,7 @@ pub fn train(config: &TrainConfig, env: &mut dyn Environment, out: &Path, option
     let td3 = Td3::new(config.td3.clone(), state_dim, act_dim, config.seed, &device);
     let updates_csv = csv(out, "updates.csv", "update,step,critic_loss,actor_loss,q_mean")?;
     let replay = Replay::new(config.run.replay_capacity, state_dim, act_dim);
-    let sync = SyncLearner::new(td3, replay, ChaCha8Rng::seed_from_u64(config.seed ^ 0x5a_4d1e), updates_csv, config.clone());
+    let sync = SyncLearner::new(td3, replay, ChaCha8Rng::seed_from_u64(config.seed ^ 0x5a_4d1e), Box::new(updates_csv), config.clone());
     let mut learner = match config.run.schedule {
         Schedule::Sync => Learner::Sync(sync),
         Schedule::Concurrent => Learner::concurrent(sync),

@@ -54,6 +54,9 @@ pub struct PhysicsConfig {
     pub contact_recycling: bool,
     /// Solve friction in rapier's biased pass too (stops the standing creep; see twin.toml).
     pub friction_in_bias_pass: bool,
+    /// The robot's links collide with each other (a leg with another leg or with the body), not
+    /// only with the ground. Links joined by a joint never do.
+    pub self_collisions: bool,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -123,6 +126,8 @@ pub enum ResetPlacement {
 pub enum ResetYaw {
     Keep,
     FaceCenter,
+    /// Put down in any direction (uniform in ±180°, from the twin's seed).
+    Random,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

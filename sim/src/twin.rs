@@ -65,6 +65,8 @@ struct Streams {
     mocap: ChaCha8Rng,
     imu: ChaCha8Rng,
     range: ChaCha8Rng,
+    /// The person at the platform (re-placement yaw).
+    platform: ChaCha8Rng,
 }
 
 pub struct Twin {
@@ -176,6 +178,7 @@ impl Twin {
                 mocap: stream(seed, 3),
                 imu: stream(seed, 4),
                 range: stream(seed, 5),
+                platform: stream(seed, 6),
             },
             config,
             model,
@@ -363,6 +366,7 @@ impl Twin {
         let yaw = match platform.reset_yaw {
             ResetYaw::Keep => truth.yaw_rad,
             ResetYaw::FaceCenter => (-py).atan2(-px),
+            ResetYaw::Random => self.streams.platform.random_range(-std::f32::consts::PI..std::f32::consts::PI),
         };
         let placement = Placement {
             x_m: px,
@@ -422,6 +426,12 @@ impl Twin {
     /// the whole robot.
     pub fn link_poses(&self) -> Vec<(String, [f32; 3], [f32; 4])> {
         self.world.link_poses().into_iter().map(|(name, p)| (name, p.translation.to_array(), quat_wxyz(p.rotation))).collect()
+    }
+
+    /// The pairs of the robot's links in contact after the last physics step, with the deepest
+    /// point's distance in metres (negative: penetrating). Empty with `self_collisions = false`.
+    pub fn touching_links(&self) -> Vec<(String, String, f32)> {
+        self.world.touching_links().into_iter().map(|(a, b, d)| (a.to_owned(), b.to_owned(), d)).collect()
     }
 
     /// The range sensor's noiseless distance, for tests.

@@ -141,11 +141,16 @@ impl RobotModel {
         }
         let options = UrdfLoaderOptions {
             // Mass and inertia come from the URDF's <inertial>, not from collider densities.
-            // Robot parts touch the ground only: no pair tests between the robot's own links.
+            // Robot parts touch the ground, and each other with `self_collisions` (rapier then
+            // still skips the pairs joined by a joint).
             collider_blueprint: ColliderBuilder::default()
                 .density(0.0)
                 .friction(params.ground_friction)
-                .collision_groups(InteractionGroups::new(Group::GROUP_1, Group::GROUP_2, InteractionTestMode::And)),
+                .collision_groups(InteractionGroups::new(
+                    Group::GROUP_1,
+                    if physics.self_collisions { Group::GROUP_1 | Group::GROUP_2 } else { Group::GROUP_2 },
+                    InteractionTestMode::And,
+                )),
             rigid_body_blueprint: RigidBodyBuilder::dynamic().can_sleep(false),
             make_roots_fixed: params.body_fixed_at_m > 0.0,
             ..Default::default()
@@ -191,7 +196,7 @@ impl RobotModel {
             &mut w.bodies,
             &mut w.colliders,
             &mut w.multibody_joints,
-            UrdfMultibodyOptions::DISABLE_SELF_CONTACTS,
+            if physics.self_collisions { UrdfMultibodyOptions::empty() } else { UrdfMultibodyOptions::DISABLE_SELF_CONTACTS },
         );
         let body = handles.links[body_index].body;
         let links = link_names.into_iter().zip(&handles.links).map(|(name, h)| (name, h.body)).collect();
@@ -277,6 +282,24 @@ impl World {
     /// Every link's name and true pose, in URDF order.
     pub fn link_poses(&self) -> Vec<(String, Pose)> {
         self.links.iter().map(|(name, h)| (name.clone(), *self.physics.bodies[*h].position())).collect()
+    }
+
+    /// The pairs of the robot's own links in contact now (always empty without `self_collisions`),
+    /// with their deepest contact point's distance (negative: penetrating), metres.
+    pub fn touching_links(&self) -> Vec<(&str, &str, f32)> {
+        let name = |collider| {
+            let parent = self.physics.colliders.get(collider)?.parent()?;
+            self.links.iter().find(|(_, h)| *h == parent).map(|(n, _)| n.as_str())
+        };
+        self.physics
+            .narrow_phase
+            .contact_pairs()
+            .filter(|pair| pair.has_any_active_contact())
+            .filter_map(|pair| {
+                let dist = pair.manifolds().iter().flat_map(|m| &m.points).map(|p| p.dist).fold(f32::INFINITY, f32::min);
+                Some((name(pair.collider1)?, name(pair.collider2)?, dist))
+            })
+            .collect()
     }
 
     pub fn body_angvel(&self) -> Vec3 {

@@ -51,7 +51,7 @@ impl Environment for Reach {
             *x = (*x + 0.1 * a).clamp(-1.0, 1.0);
         }
         let d = self.x[0].hypot(self.x[1]);
-        Ok(Step { obs: self.x.to_vec(), reward: -d, terminal: false, truncated: false, metrics: vec![d as f64] })
+        Ok(Step { obs: self.x.to_vec(), reward: -d, terminal: false, truncated: false, replaced: false, metrics: vec![d as f64] })
     }
 }
 
@@ -204,6 +204,31 @@ fn a_short_run_on_the_twin_writes_logs_and_checkpoints_and_repeats_exactly() {
 }
 
 #[test]
+fn leaving_the_platform_ends_an_episode_or_it_goes_on_after_the_robot_is_put_back() {
+    // A platform so small that the warm-up's flailing leaves it within an episode.
+    let small = "[twin.platform]\nsize_x_m = 0.5\nsize_y_m = 0.5\nreset_margin_m = 0.1\nreset_yaw = \"random\"\n";
+    let rows = |after_exit: &str, name: &str| {
+        let config = config(&format!("{}\n{small}", TWIN_SHORT.replace("[run]\n", &format!("[run]\nafter_exit = \"{after_exit}\"\n"))));
+        let (out, _) = twin_run(&config, name);
+        let episodes = std::fs::read_to_string(out.join("episodes.csv")).unwrap();
+        std::fs::remove_dir_all(out).ok();
+        // (kind, steps, exits)
+        episodes.lines().skip(1).map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[0].to_owned(), f[3].parse::<usize>().unwrap(), f[16].parse::<f64>().unwrap())
+        }).collect::<Vec<_>>()
+    };
+    let ended = rows("end_episode", "exit-end");
+    assert!(ended.iter().any(|r| r.0 == "train" && r.2 > 0.0), "the robot never left the small platform: {ended:?}");
+    assert!(ended.iter().filter(|r| r.0 == "train" && r.2 > 0.0).all(|r| r.1 < 50 && r.2 == 1.0), "{ended:?}");
+    let went_on = rows("continue", "exit-continue");
+    let long = went_on.iter().filter(|r| r.0 == "train" && r.2 > 0.0 && r.1 == 50).count();
+    assert!(long > 0, "no training episode went on past an exit: {went_on:?}");
+    // Test episodes end at the edge either way.
+    assert!(went_on.iter().filter(|r| r.0 == "test" && r.2 > 0.0).all(|r| r.2 == 1.0), "{went_on:?}");
+}
+
+#[test]
 fn the_concurrent_schedule_trains_without_stalling_the_control_loop() {
     let mut config = config(TWIN_SHORT);
     config.run.schedule = quaid_learner::config::Schedule::Concurrent;
@@ -220,6 +245,79 @@ fn the_concurrent_schedule_trains_without_stalling_the_control_loop() {
     let (out, summary) = twin_run(&config, "twin-concurrent-plain");
     assert_eq!(summary.steps, 200);
     assert!(out.join("checkpoints/best/actor.bpk").is_file() && !out.join("checkpoints/best/encoder.bpk").exists());
+    std::fs::remove_dir_all(out).ok();
+}
+
+#[test]
+fn two_robot_loops_feed_one_learner_service_and_both_follow_its_policy() {
+    use quaid_learner::LearnerService;
+    use quaid_learner::replay::Replay;
+    use quaid_models::Td3;
+    let mut config = config(SMALL);
+    config.run.warmup_steps = 300;
+    let device = config.run.backend.device().unwrap();
+    let td3 = Td3::new(config.td3.clone(), 2, 2, 7, &device);
+    let mut service = LearnerService::start(td3, Replay::new(10_000, 2, 2), 7, Box::new(std::io::sink()), config.clone());
+    // Each loop: its own "robot" (the reaching task), sender and policy view; explores with
+    // uniform actions for its share of the warm-up, then the newest policy plus noise.
+    let loops: Vec<_> = (0..2u64)
+        .map(|k| {
+            let (sender, mut policy) = (service.sender(), service.snapshots());
+            std::thread::spawn(move || {
+                let mut env = Reach { x: [0.0; 2], rng: 0x9e37_79b9 + k };
+                let mut versions = Vec::new();
+                for step in 0..1500 {
+                    if step % 30 == 0 {
+                        env.reset(EpisodeKind::Train { steps: step }).unwrap();
+                    }
+                    // Robots act in real time; this one would outrun the learner, so it waits for
+                    // a policy about as fresh as a real-time loop would have.
+                    let fresh = step.saturating_sub(150) / 4;
+                    let waiting = std::time::Instant::now();
+                    while policy.refresh() < fresh {
+                        assert!(waiting.elapsed() < Duration::from_secs(120), "loop {k}: the learner stopped publishing");
+                        std::thread::sleep(Duration::from_micros(500));
+                    }
+                    let s = env.x.to_vec();
+                    let a: Vec<f32> = if step < 150 {
+                        vec![env.rand(), env.rand()]
+                    } else {
+                        policy.act(&s).iter().map(|a| (a + 0.2 * env.rand()).clamp(-1.0, 1.0)).collect()
+                    };
+                    let st = env.step(&a).unwrap();
+                    sender.send(&s, &a, st.reward, &st.obs, false).unwrap();
+                    versions.push(policy.refresh());
+                }
+                versions
+            })
+        })
+        .collect();
+    let versions: Vec<Vec<u64>> = loops.into_iter().map(|h| h.join().unwrap()).collect();
+    // Both loops saw the policy improve (a snapshot taken by one is still there for the other).
+    for (k, v) in versions.iter().enumerate() {
+        assert!(v.windows(2).all(|w| w[0] <= w[1]), "loop {k}: versions went back");
+        assert!(*v.last().unwrap() > 100, "loop {k} saw only {} policy versions", v.last().unwrap());
+    }
+    // The policy learned from both loops' 3000 transitions reaches the point from the test starts.
+    let mut policy = service.snapshots();
+    let mut ret = 0.0;
+    for offset in [0.0f64, 90.0, 180.0, 270.0] {
+        let mut env = Reach { x: [0.0; 2], rng: 5 };
+        let mut s = env.reset(EpisodeKind::Test { offset_rad: offset.to_radians() }).unwrap();
+        for _ in 0..30 {
+            let st = env.step(&policy.act(&s)).unwrap();
+            ret += f64::from(st.reward) / 4.0;
+            s = st.obs;
+        }
+    }
+    eprintln!("service test: return {ret:.2}");
+    let out = out_dir("service");
+    service.save(&out.join("checkpoints/last"), &quaid_models::EncoderConfig { hidden: 0 }.init(2, 0, &device), 3000, None).unwrap();
+    let updates = service.finish().unwrap();
+    // (The loops waited for a fresh policy, not for every update owed: ≈ 700 were made.)
+    assert!(updates > 500, "{updates} updates from 3000 transitions");
+    assert!(ret > -8.0, "after 3000 transitions from two loops and {updates} updates the policy's test return is {ret:.2} (standing still: −24)");
+    assert!(out.join("checkpoints/last/actor.bpk").is_file());
     std::fs::remove_dir_all(out).ok();
 }
 

@@ -310,6 +310,45 @@ fn the_reference_gait_walks_forward_and_steers() {
 }
 
 #[test]
+fn legs_collide_with_each_other_but_not_when_standing() {
+    // Standing and trotting, no two links of the robot touch (the shanks pass the body 4.5 mm
+    // outside its sides: rapier reports the pair, never a penetration)...
+    for walk in [false, true] {
+        let mut twin = Twin::from_config(twin_config("")).unwrap();
+        let script = if walk { Script::walk(&twin.config().gait.clone(), &twin.robot().config).unwrap() } else { Script::Stand };
+        for k in 0..160 {
+            let t = twin.truth().time_s;
+            step(&mut twin, k + 1, script.targets(t));
+            for (a, b, d) in twin.touching_links() {
+                assert!(d > 0.0, "walk {walk}: {a} and {b} penetrate by {} mm at step {k}", -d * 1e3);
+            }
+        }
+    }
+    // ...but a front leg swung back meets the hind leg swung forward, unless self-collisions
+    // are off (then the two feet pass through each other).
+    let foot = |twin: &Twin, leg: &str| {
+        let (_, p, [w, x, y, z]) = twin.link_poses().into_iter().find(|(n, ..)| n == &format!("{leg}_shank")).unwrap();
+        // The foot sphere's centre, 0.085 m down the shank: R · (0, 0, −0.085).
+        let r = [2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)];
+        std::array::from_fn::<f32, 3, _>(|i| p[i] - 0.085 * r[i])
+    };
+    let closest = |cfg: &str| {
+        let mut twin = Twin::from_config(twin_config(&format!("[platform]\nbody_fixed_at_m = 0.3\n{cfg}"))).unwrap();
+        let mut closest = f32::INFINITY;
+        for k in 0..40 {
+            step(&mut twin, k + 1, [1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0]);
+            let (a, b) = (foot(&twin, "fl"), foot(&twin, "rl"));
+            closest = closest.min(((a[0] - b[0]).powi(2) + (a[2] - b[2]).powi(2)).sqrt());
+        }
+        closest
+    };
+    // Two 12 mm foot spheres: 23.3 mm apart at the closest with collisions, 7.6 mm without.
+    let (on, off) = (closest(""), closest("[physics]\nself_collisions = false"));
+    assert!(on > 0.022, "the feet came {} mm close with self-collisions on", on * 1e3);
+    assert!(off < 0.015, "the feet stayed {} mm apart with self-collisions off", off * 1e3);
+}
+
+#[test]
 fn the_twin_gives_every_links_pose() {
     let mut twin = Twin::from_config(twin_config("")).unwrap();
     let poses = twin.link_poses();

@@ -25,7 +25,7 @@ use reward::{CM_PER_M, StepMeasures, metric_row};
 pub use reward::{ROBOT_METRICS, RewardTerms};
 
 use crate::LearnerError;
-use crate::config::{ActionConfig, ActionMode, ObservationConfig, RewardWeights, TrainConfig};
+use crate::config::{ActionConfig, ActionMode, AfterExit, ObservationConfig, RewardWeights, TrainConfig};
 use crate::heading::HeadingReset;
 
 /// How an episode aggregates a per-step metric.
@@ -53,6 +53,9 @@ pub struct Step {
     /// The episode cannot go on (e.g. an intervention moved the robot); the transition that led
     /// here must not be learned from.
     pub truncated: bool,
+    /// The robot was put back and the episode goes on: the transition that led here must not
+    /// be learned from, the next one starts from `obs`.
+    pub replaced: bool,
     /// One value per `Environment::metrics` entry.
     pub metrics: Vec<f64>,
 }
@@ -89,6 +92,9 @@ pub struct RobotEnv {
     /// Gait (or clock) phase, cycles in [0, 1).
     phase: f64,
     heading_reset: HeadingReset,
+    after_exit: AfterExit,
+    /// The running episode is a training one.
+    training: bool,
     rng: ChaCha8Rng,
     timeout: Duration,
     clock: Instant,
@@ -147,6 +153,8 @@ impl RobotEnv {
             gait,
             phase: 0.0,
             heading_reset: HeadingReset::new(config.heading.clone()),
+            after_exit: config.run.after_exit,
+            training: false,
             rng: ChaCha8Rng::seed_from_u64(config.seed ^ 0x4ead_1e55),
             timeout,
             clock: Instant::now(),
@@ -238,6 +246,7 @@ impl Environment for RobotEnv {
         // One exchange gives the current pose (and keeps the servos where they are).
         let inbound = self.exchange()?;
         let now = self.sample(&inbound)?;
+        self.training = matches!(kind, EpisodeKind::Train { .. });
         self.heading_offset = match kind {
             EpisodeKind::Train { steps } => self.heading_reset.draw(steps, &mut self.rng),
             EpisodeKind::Test { offset_rad } => offset_rad,
@@ -291,7 +300,9 @@ impl Environment for RobotEnv {
             };
             let fell = measures.falls > 0.0;
             let terms = RewardTerms { fall: if fell { -w.scale * w.fall } else { 0.0 }, ..Default::default() };
-            return Ok(Step { obs, reward: terms.total() as f32, terminal: fell, truncated: !fell, metrics: metric_row(&terms, &measures) });
+            // Put back inside after leaving the platform: a training episode may go on.
+            let replaced = self.training && self.after_exit == AfterExit::Continue && measures.exits as usize == inbound.events.len();
+            return Ok(Step { obs, reward: terms.total() as f32, terminal: fell, truncated: !fell && !replaced, replaced, metrics: metric_row(&terms, &measures) });
         }
         let d = along(&now, &prev, self.heading);
         let dyaw = wrap(prev.yaw - self.heading).abs() - err;
@@ -305,7 +316,7 @@ impl Environment for RobotEnv {
             fall: 0.0,
         };
         let measures = StepMeasures { distance_m: d, yaw_error_abs_rad: err, ..Default::default() };
-        Ok(Step { obs, reward: terms.total() as f32, terminal: false, truncated: false, metrics: metric_row(&terms, &measures) })
+        Ok(Step { obs, reward: terms.total() as f32, terminal: false, truncated: false, replaced: false, metrics: metric_row(&terms, &measures) })
     }
 }
 

@@ -33,7 +33,8 @@ impl RobotEnv {
             obs.push(current as f32);
         }
         if o.yaw_error {
-            obs.push(err as f32);
+            let squash = o.yaw_error_squash_deg.to_radians();
+            obs.push(if squash > 0.0 { (err / squash).tanh() } else { err } as f32);
         }
         if o.yaw_change {
             obs.push((prev_err.abs() - err.abs()) as f32);
