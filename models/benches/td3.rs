@@ -5,12 +5,13 @@
 //! Workload (as in ../shared/anchors): obs 80 (48 observation + 32 GRU hidden), act 8, actor and
 //! each critic 256×256, batch 256; one update = critic step, and every 2nd one the actor step and
 //! the Polyak updates. Host batches are uploaded each update. Median of 3 runs of 200 updates.
+//! Three update paths side by side: burn's (the reference), the fused one on 1 and on 2 cores.
 //! The PyTorch figures are the anchors measured on this machine kind (torch 2.15 CPU).
 
 use std::time::Instant;
 
 use quaid_models::burn::prelude::*;
-use quaid_models::{Backend, Batch, EncoderConfig, Td3, Td3Config};
+use quaid_models::{Backend, Batch, EncoderConfig, Td3, Td3Config, UpdatePath};
 
 const OBS: usize = 80;
 const ACT: usize = 8;
@@ -25,22 +26,30 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-fn updates_per_s(device: &Device, hidden: usize, batch_size: usize) -> f64 {
-    let mut td3 = Td3::new(Td3Config { hidden: vec![hidden, hidden], batch_size, ..Td3Config::default() }, OBS, ACT, 0, device);
+fn td3(device: &Device, hidden: usize, batch_size: usize, update: UpdatePath) -> Td3 {
+    Td3::new(Td3Config { hidden: vec![hidden, hidden], batch_size, update, ..Td3Config::default() }, OBS, ACT, 0, device)
+}
+
+/// Updates/s of each path, measured in turn (A B C A B C …) so that all see the same machine.
+fn updates_per_s(device: &Device, hidden: usize, batch_size: usize, paths: &[UpdatePath]) -> Vec<f64> {
     let pool: Vec<Batch> = (0..8).map(|s| batch(batch_size, s)).collect();
-    for i in 0..20 {
-        td3.update(&pool[i % 8]);
+    let mut agents: Vec<Td3> = paths.iter().map(|&p| td3(device, hidden, batch_size, p)).collect();
+    for agent in &mut agents {
+        for i in 0..20 {
+            agent.update(&pool[i % 8]);
+        }
     }
-    let runs = (0..3)
-        .map(|_| {
+    let mut runs = vec![Vec::new(); paths.len()];
+    for _ in 0..3 {
+        for (agent, runs) in agents.iter_mut().zip(&mut runs) {
             let t = Instant::now();
             for i in 0..200 {
-                td3.update(&pool[i % 8]);
+                agent.update(&pool[i % 8]);
             }
-            200.0 / t.elapsed().as_secs_f64()
-        })
-        .collect();
-    median(runs)
+            runs.push(200.0 / t.elapsed().as_secs_f64());
+        }
+    }
+    runs.into_iter().map(median).collect()
 }
 
 fn calls_per_s(mut f: impl FnMut()) -> f64 {
@@ -69,15 +78,19 @@ fn main() {
         backends.push(("ndarray", Backend::Ndarray));
     }
     let x86v4 = if cfg!(feature = "x86-v4") { "+x86-v4" } else { "" };
-    println!("TD3 update (obs {OBS}, act {ACT}), updates/s, median of 3×200; one thread");
-    println!("| backend | 256×256, batch 256 | ratio to PyTorch 2 threads (219/s) | ratio to PyTorch 1 thread (165/s) | 128×128, batch 128 |");
-    println!("|---|---|---|---|---|");
+    let paths = [UpdatePath::Burn, UpdatePath::FusedOneThread, UpdatePath::Fused];
+    let names = ["burn autodiff + optimizer, 1 core (the reference)", "fused, 1 core", "fused, 2 cores (the default)"];
+    println!("TD3 update (obs {OBS}, act {ACT}), updates/s, median of 3×200, the paths interleaved; PyTorch 2.15: 219/s on 2 threads, 165/s on 1 (anchors)");
+    println!("| backend | update | 256×256, batch 256 | ratio to burn | ratio to PyTorch 2 threads | 128×128, batch 256 | ratio to burn |");
+    println!("|---|---|---|---|---|---|---|");
     for (name, backend) in &backends {
         let device = backend.device().unwrap();
-        let big = updates_per_s(&device, 256, 256);
-        let small = updates_per_s(&device, 128, 128);
+        let big = updates_per_s(&device, 256, 256, &paths);
+        let small = updates_per_s(&device, 128, 256, &paths);
         let label = if *name == "flex" { format!("{name}{x86v4}") } else { name.to_string() };
-        println!("| {label} | {big:.0} | {:.2}× | {:.2}× | {small:.0} |", big / 219.0, big / 165.0);
+        for (i, path) in names.iter().enumerate() {
+            println!("| {label} | {path} | {:.0} | {:.2}× | {:.2}× | {:.0} | {:.2}× |", big[i], big[i] / big[0], big[i] / 219.0, small[i], small[i] / small[0]);
+        }
     }
     println!();
     println!("Batch-1 calls/s (acting in the control loop)");

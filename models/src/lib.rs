@@ -7,6 +7,7 @@
 //! same seed gives the same networks and the same updates even when tests run in parallel.
 
 pub mod encoder;
+mod fused;
 pub mod nets;
 pub mod polyak;
 pub mod td3;
@@ -19,7 +20,7 @@ use serde::{Deserialize, Serialize};
 
 pub use encoder::{EncoderConfig, GruEncoder};
 pub use nets::{Actor, ActorConfig, Critic, CriticConfig};
-pub use td3::{Batch, Td3, Td3Config, UpdateStats};
+pub use td3::{Batch, Td3, Td3Config, UpdatePath, UpdateStats};
 
 /// burn's CPU backends. Flex is burn 0.22's recommended one (and the fastest here, see
 /// BENCHMARKS.md); NdArray stays selectable when built with the `ndarray` feature.

@@ -14,6 +14,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
+use crate::fused::{self, FusedNets};
 use crate::polyak::polyak;
 use crate::{Actor, ActorConfig, Critic, CriticConfig, ModelError, host, matrix, seeded};
 
@@ -37,6 +38,20 @@ pub struct Td3Config {
     pub policy_delay: usize,
     /// Adam's ε (PyTorch's default 1e-8; burn's is 1e-5).
     pub adam_epsilon: f32,
+    /// "fused": the hand-fused update over both cores (`crate::fused`); "burn": burn's autodiff
+    /// and optimizer on one core (the reference; the fused one computes the same within 1e-5).
+    #[serde(default)]
+    pub update: UpdatePath,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum UpdatePath {
+    #[default]
+    Burn,
+    Fused,
+    /// The fused update on one thread (for measuring what the second core adds).
+    FusedOneThread,
 }
 
 impl Default for Td3Config {
@@ -52,6 +67,7 @@ impl Default for Td3Config {
             noise_clip: 0.5,
             policy_delay: 2,
             adam_epsilon: 1e-8,
+            update: UpdatePath::Burn,
         }
     }
 }
@@ -123,6 +139,9 @@ pub struct Td3 {
     device: Device,
     rng: ChaCha8Rng,
     updates: u64,
+    /// The fused update's networks, the source of truth when set (`nets` is then refreshed
+    /// from them only when read).
+    fused: Option<FusedNets>,
 }
 
 impl Td3 {
@@ -141,7 +160,9 @@ impl Td3 {
         );
         let adam = AdamConfig::new().with_epsilon(config.adam_epsilon);
         let nets = Nets { actor_target: actor.valid(), critic_target: critic.valid(), actor, critic };
+        let fused = (config.update != UpdatePath::Burn).then(|| fused_from(&nets, obs_dim, act_dim, &config.hidden));
         Self {
+            fused,
             policy: nets.actor.valid(),
             nets: Some(nets),
             actor_opt: adam.init(),
@@ -177,25 +198,38 @@ impl Td3 {
         act(&self.policy, obs, &self.device)
     }
 
-    fn nets(&self) -> &Nets {
-        self.nets.as_ref().expect("networks present between updates")
+    /// The networks as burn modules (made from the fused update's buffers when it runs).
+    fn nets(&self) -> Nets {
+        let nets = self.nets.as_ref().expect("networks present between updates");
+        match &self.fused {
+            None => Nets { actor: nets.actor.clone(), critic: nets.critic.clone(), actor_target: nets.actor_target.clone(), critic_target: nets.critic_target.clone() },
+            Some(f) => Nets {
+                actor: fused::actor_into(nets.actor.clone(), &f.actor),
+                critic: fused::critic_into(nets.critic.clone(), &f.q1, &f.q2),
+                actor_target: fused::actor_into(nets.actor_target.clone(), &f.actor_target),
+                critic_target: fused::critic_into(nets.critic_target.clone(), &f.q1_target, &f.q2_target),
+            },
+        }
     }
 
-    pub fn actor(&self) -> &Actor {
-        &self.nets().actor
+    pub fn actor(&self) -> Actor {
+        self.nets().actor
     }
-    pub fn critic(&self) -> &Critic {
-        &self.nets().critic
+    pub fn critic(&self) -> Critic {
+        self.nets().critic
     }
-    pub fn actor_target(&self) -> &Actor {
-        &self.nets().actor_target
+    pub fn actor_target(&self) -> Actor {
+        self.nets().actor_target
     }
-    pub fn critic_target(&self) -> &Critic {
-        &self.nets().critic_target
+    pub fn critic_target(&self) -> Critic {
+        self.nets().critic_target
     }
 
     /// One TD3 update on a minibatch.
     pub fn update(&mut self, b: &Batch) -> UpdateStats {
+        if self.fused.is_some() {
+            return self.update_fused(b);
+        }
         let (n, dev) = (b.len, &self.device);
         let Nets { mut actor, mut critic, mut actor_target, mut critic_target } = self.nets.take().expect("networks present");
         let obs = matrix(b.obs.clone(), n, self.obs_dim, dev);
@@ -235,6 +269,34 @@ impl Td3 {
         UpdateStats { critic_loss: critic_loss_value, actor_loss: actor_loss_value, q_mean }
     }
 
+    fn update_fused(&mut self, b: &Batch) -> UpdateStats {
+        let c = &self.config;
+        // The same noise stream as the burn path, drawn in the same order.
+        let normal = Normal::new(0.0, c.policy_noise.max(1e-12)).expect("finite σ");
+        let noise: Vec<f32> = (0..b.len * self.act_dim).map(|_| if c.policy_noise > 0.0 { normal.sample(&mut self.rng) as f32 } else { 0.0 }).collect();
+        let hyper = fused::Hyper { gamma: c.gamma as f32, noise_clip: c.noise_clip as f32, batch: b.len };
+        let actor_step = self.updates % c.policy_delay as u64 == 0;
+        let nets = self.fused.as_mut().expect("fused networks");
+        let (critic_loss, q_mean, actor_loss) = fused::update(
+            nets,
+            b,
+            &noise,
+            self.obs_dim,
+            self.act_dim,
+            &hyper,
+            (c.actor_lr as f32, c.critic_lr as f32),
+            c.adam_epsilon,
+            c.tau as f32,
+            actor_step,
+            c.update == UpdatePath::Fused,
+        );
+        if actor_step {
+            self.policy = fused::actor_into(self.policy.clone(), &nets.actor);
+        }
+        self.updates += 1;
+        UpdateStats { critic_loss, actor_loss, q_mean }
+    }
+
     /// Writes the actor, the critics and both targets as burnpack files into `dir`.
     pub fn save(&self, dir: &Path) -> Result<(), ModelError> {
         fn save<M: burn::module::Module>(module: &M, dir: &Path, name: &str) -> Result<(), ModelError> {
@@ -262,8 +324,29 @@ impl Td3 {
             critic_target: load(&nets.critic_target, dir, "critic_target.bpk")?,
         };
         self.policy = loaded.actor.valid();
+        if self.fused.is_some() {
+            // (The optimizers' moments are not in these files: they start afresh, as burn's do.)
+            self.fused = Some(fused_from(&loaded, self.obs_dim, self.act_dim, &self.config.hidden));
+        }
         self.nets = Some(loaded);
         Ok(())
+    }
+}
+
+fn fused_from(nets: &Nets, obs_dim: usize, act_dim: usize, hidden: &[usize]) -> FusedNets {
+    let dims = |d_in: usize, d_out: usize| [&[d_in][..], hidden, &[d_out]].concat();
+    let (q1, q2) = fused::critic_from(&nets.critic, dims(obs_dim + act_dim, 1));
+    let (q1_target, q2_target) = fused::critic_from(&nets.critic_target, dims(obs_dim + act_dim, 1));
+    let actor = fused::actor_from(&nets.actor, dims(obs_dim, act_dim));
+    FusedNets {
+        actor_adam: fused::Adam::new(actor.params.len()),
+        critic_adam: fused::Adam::new(q1.params.len() + q2.params.len()),
+        actor,
+        q1,
+        q2,
+        actor_target: fused::actor_from(&nets.actor_target, dims(obs_dim, act_dim)),
+        q1_target,
+        q2_target,
     }
 }
 
@@ -330,13 +413,13 @@ mod tests {
     fn the_actor_and_the_targets_move_only_every_policy_delay_updates() {
         let mut td3 = Td3::new(Td3Config { policy_delay: 3, ..small() }, OBS, ACT, 1, &Device::flex());
         for k in 0..7u64 {
-            let (actor, critic, at, ct) = (flat_params(td3.actor()), flat_params(td3.critic()), flat_params(td3.actor_target()), flat_params(td3.critic_target()));
+            let (actor, critic, at, ct) = (flat_params(&td3.actor()), flat_params(&td3.critic()), flat_params(&td3.actor_target()), flat_params(&td3.critic_target()));
             let stats = td3.update(&batch(16, k as f32));
             let delayed = k % 3 == 0;
-            assert_ne!(critic, flat_params(td3.critic()), "update {k}: the critic learns every update");
-            assert_eq!(delayed, actor != flat_params(td3.actor()), "update {k}: the actor learns every 3rd update only");
-            assert_eq!(delayed, at != flat_params(td3.actor_target()), "update {k}: actor target");
-            assert_eq!(delayed, ct != flat_params(td3.critic_target()), "update {k}: critic target");
+            assert_ne!(critic, flat_params(&td3.critic()), "update {k}: the critic learns every update");
+            assert_eq!(delayed, actor != flat_params(&td3.actor()), "update {k}: the actor learns every 3rd update only");
+            assert_eq!(delayed, at != flat_params(&td3.actor_target()), "update {k}: actor target");
+            assert_eq!(delayed, ct != flat_params(&td3.critic_target()), "update {k}: critic target");
             assert_eq!(delayed, stats.actor_loss.is_some());
             assert!(stats.critic_loss.is_finite());
         }
@@ -346,17 +429,17 @@ mod tests {
     fn polyak_blends_by_tau_and_targets_never_get_gradients() {
         let tau = 0.25;
         let mut td3 = Td3::new(Td3Config { tau, ..small() }, OBS, ACT, 2, &Device::flex());
-        let (before, online_before) = (flat_params(td3.critic_target()), flat_params(td3.critic()));
+        let (before, online_before) = (flat_params(&td3.critic_target()), flat_params(&td3.critic()));
         assert_eq!(before, online_before, "targets start as copies");
         td3.update(&batch(16, 0.0));
-        let (after, online) = (flat_params(td3.critic_target()), flat_params(td3.critic()));
+        let (after, online) = (flat_params(&td3.critic_target()), flat_params(&td3.critic()));
         for ((b, a), o) in before.iter().zip(&after).zip(&online) {
             let want = (1.0 - tau as f32) * b + tau as f32 * o;
             assert!((a - want).abs() < 1e-6, "target {a} != (1-τ)·{b} + τ·{o}");
         }
-        assert!(!any_grad(td3.actor_target()) && !any_grad(td3.critic_target()), "targets are plain modules");
+        assert!(!any_grad(&td3.actor_target()) && !any_grad(&td3.critic_target()), "targets are plain modules");
         assert!(!any_grad(&td3.policy()), "the acting policy is plain");
-        assert!(any_grad(td3.actor()) && any_grad(td3.critic()), "online networks train");
+        assert!(any_grad(&td3.actor()) && any_grad(&td3.critic()), "online networks train");
     }
 
     #[test]
@@ -370,6 +453,64 @@ mod tests {
         assert_ne!(run(5).1, run(6).1);
     }
 
+    fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+        assert_eq!(a.len(), b.len());
+        a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    }
+
+    #[test]
+    fn the_fused_update_computes_what_the_burn_update_does() {
+        // A fixed batch, 4 updates (two with the actor step), every network compared. Adam's ε is
+        // raised from 1e-8: with it, a gradient that rounds to ±1e-9 on either path moves its
+        // weight by ±lr, which is the optimizer's arithmetic, not the update's.
+        for path in [UpdatePath::Fused, UpdatePath::FusedOneThread] {
+            let config = Td3Config { hidden: vec![64, 48], batch_size: 64, adam_epsilon: 1e-4, ..Td3Config::default() };
+            let mut reference = Td3::new(config.clone(), OBS, ACT, 9, &Device::flex());
+            let mut fused = Td3::new(Td3Config { update: path, ..config }, OBS, ACT, 9, &Device::flex());
+            assert_eq!(flat_params(&reference.critic()), flat_params(&fused.critic()), "{path:?}: the same networks to start with");
+            for k in 0..4 {
+                let b = batch(64, k as f32);
+                let (r, f) = (reference.update(&b), fused.update(&b));
+                assert!((r.critic_loss - f.critic_loss).abs() <= 1e-5 * r.critic_loss.abs().max(1.0), "{path:?} update {k}: critic loss {r:?} vs {f:?}");
+                assert!((r.q_mean - f.q_mean).abs() <= 1e-5, "{path:?} update {k}: {r:?} vs {f:?}");
+                assert_eq!(r.actor_loss.is_some(), f.actor_loss.is_some());
+                if let (Some(a), Some(b)) = (r.actor_loss, f.actor_loss) {
+                    assert!((a - b).abs() <= 1e-5, "{path:?} update {k}: actor loss {a} vs {b}");
+                }
+                for (name, x, y) in [
+                    ("actor", flat_params(&reference.actor()), flat_params(&fused.actor())),
+                    ("critic", flat_params(&reference.critic()), flat_params(&fused.critic())),
+                    ("actor target", flat_params(&reference.actor_target()), flat_params(&fused.actor_target())),
+                    ("critic target", flat_params(&reference.critic_target()), flat_params(&fused.critic_target())),
+                ] {
+                    let d = max_diff(&x, &y);
+                    assert!(d <= 1e-5, "{path:?} update {k}: {name} differs by {d:e}");
+                }
+                assert!(max_diff(&reference.act(&[0.2; OBS]), &fused.act(&[0.2; OBS])) <= 1e-5);
+            }
+        }
+    }
+
+    #[test]
+    fn the_fused_update_repeats_exactly_and_saves_like_burns() {
+        let config = Td3Config { update: UpdatePath::Fused, ..small() };
+        let run = || {
+            let mut td3 = Td3::new(config.clone(), OBS, ACT, 5, &Device::flex());
+            let losses: Vec<f32> = (0..6).map(|k| td3.update(&batch(16, k as f32)).critic_loss).collect();
+            (losses, flat_params(&td3.critic()), td3)
+        };
+        let (a, b) = (run(), run());
+        assert_eq!((&a.0, &a.1), (&b.0, &b.1), "bit for bit");
+        let dir = std::env::temp_dir().join(format!("quaid-fused-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        a.2.save(&dir).unwrap();
+        let mut loaded = Td3::new(config.clone(), OBS, ACT, 77, &Device::flex());
+        loaded.load(&dir).unwrap();
+        assert_eq!(flat_params(&loaded.critic_target()), flat_params(&a.2.critic_target()));
+        assert_eq!(loaded.act(&[0.3; OBS]), a.2.act(&[0.3; OBS]));
+        std::fs::remove_dir_all(dir).ok();
+    }
+
     #[test]
     fn a_checkpoint_round_trips() {
         let dir = std::env::temp_dir().join(format!("quaid-td3-{}", std::process::id()));
@@ -380,7 +521,7 @@ mod tests {
         let mut b = Td3::new(small(), OBS, ACT, 4, &Device::flex());
         b.load(&dir).unwrap();
         assert_eq!(a.act(&[0.3; OBS]), b.act(&[0.3; OBS]));
-        assert_eq!(flat_params(a.critic_target()), flat_params(b.critic_target()));
+        assert_eq!(flat_params(&a.critic_target()), flat_params(&b.critic_target()));
         let err = b.load(&dir.join("missing")).unwrap_err().to_string();
         assert!(err.contains("missing") && err.contains("actor.bpk"), "{err}");
         std::fs::remove_dir_all(dir).ok();
