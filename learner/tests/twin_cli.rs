@@ -132,9 +132,11 @@ fn killing_the_training_process_trips_the_twins_watchdog_and_nothing_late_is_app
     let killed = Instant::now();
     trainer.wait().unwrap();
     let tripped = observer.status_until(WAIT, |s| s.watchdog != WatchdogState::Ok);
-    let latency = killed.elapsed();
     assert_eq!(tripped.watchdog, WatchdogState::Limp);
-    assert!(latency <= Duration::from_millis(400), "the watchdog took {latency:?} (timeout 200 ms)");
+    // In the twin's own clock: from the last command it applied to tripping.
+    let latency = Duration::from_micros(tripped.watchdog_tripped_us - tripped.last_command_us);
+    eprintln!("the watchdog tripped {latency:?} after the last command (device clock), seen {:?} after the kill", killed.elapsed());
+    assert!(latency >= Duration::from_millis(200) && latency <= Duration::from_millis(300), "the watchdog took {latency:?} (timeout 200 ms)");
     // Nothing arrives after the trainer's death, and nothing late is applied.
     std::thread::sleep(Duration::from_millis(500));
     let report = device.stop();

@@ -191,6 +191,13 @@ pub struct Status {
     pub rejected: RejectCounts,
     #[serde(default)]
     pub commands: CommandCounts,
+    /// The robot's clock (as `t_us`) when it applied its last command (0: none yet).
+    #[serde(default)]
+    pub last_command_us: u64,
+    /// The robot's clock when the watchdog last tripped (0: never), so that its latency can be
+    /// read in the robot's own clock: `watchdog_tripped_us − last_command_us`.
+    #[serde(default)]
+    pub watchdog_tripped_us: u64,
 }
 
 impl RejectCounts {

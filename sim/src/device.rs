@@ -215,6 +215,7 @@ impl Device {
         self.status.commands.applied += 1;
         self.last_seq = cmd.seq;
         self.last_command_at = Some(Instant::now());
+        self.status.last_command_us = self.device_us();
         if self.status.watchdog != WatchdogState::Ok {
             self.status.watchdog = WatchdogState::Ok;
             self.update_limp();
@@ -253,6 +254,7 @@ impl Device {
                 SafeMode::Limp => WatchdogState::Limp,
             };
             self.status.commands.watchdog_trips += 1;
+            self.status.watchdog_tripped_us = self.device_us();
             self.update_limp();
             self.publish_status(now, true);
         }

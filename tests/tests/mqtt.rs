@@ -103,11 +103,13 @@ fn watchdog_holds_or_goes_limp_within_its_timeout_after_the_commander_dies() {
         }
         let expected = if mode == "hold" { WatchdogState::Hold } else { WatchdogState::Limp };
         let status = observer.status_until(WAIT, |s| s.watchdog != WatchdogState::Ok);
-        let latency = last_sent.elapsed();
         assert_eq!(status.watchdog, expected);
         assert_eq!(status.commands.watchdog_trips, 1);
-        eprintln!("watchdog {mode}: status {latency:?} after the last command (timeout 200 ms)");
-        assert!(latency >= Duration::from_millis(150) && latency <= Duration::from_millis(350), "{mode}: {latency:?}");
+        // In the robot's own clock: from applying the last command to tripping (the broker and
+        // a busy machine delay what the observer sees, not this).
+        let latency = Duration::from_micros(status.watchdog_tripped_us - status.last_command_us);
+        eprintln!("watchdog {mode}: tripped {latency:?} after the last command in the device's clock, seen {:?} after it was sent (timeout 200 ms)", last_sent.elapsed());
+        assert!(latency >= Duration::from_millis(200) && latency <= Duration::from_millis(300), "{mode}: {latency:?}");
         // Let the body respond for a second, then look at it.
         std::thread::sleep(Duration::from_secs(1));
         let report = device.stop();
