@@ -4,6 +4,7 @@
 
 pub mod checkpoint;
 pub mod config;
+pub mod course;
 pub mod env;
 mod error;
 pub mod episode;
