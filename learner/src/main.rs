@@ -37,8 +37,9 @@ enum Command {
     },
     /// Draw a run's learning curve (its tests.csv) as RUN/learning_curve.svg.
     Plot {
-        /// A run directory (its tests.csv), a tests.csv file, or a folder of `*tests.csv` files
-        /// (learner/results): each is drawn beside itself as `…learning_curve.svg`.
+        /// A run directory (its tests.csv), a tests.csv file, or a folder holding `*tests.csv`
+        /// files in it or its subfolders (learner/results): each is drawn beside itself as
+        /// `…learning_curve.svg`.
         run: PathBuf,
     },
 }
@@ -178,20 +179,31 @@ fn main() -> Result<()> {
     }
 }
 
-/// Draws each tests.csv that `path` names or holds as the learning curve beside it.
+/// Every `*tests.csv` under `dir`, its subfolders included.
+fn find_tests(dir: &std::path::Path, found: &mut Vec<PathBuf>) -> Result<()> {
+    for entry in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
+        let p = entry?.path();
+        if p.is_dir() {
+            find_tests(&p, found)?;
+        } else if p.file_name().is_some_and(|n| n.to_string_lossy().ends_with("tests.csv")) {
+            found.push(p);
+        }
+    }
+    Ok(())
+}
+
+/// Draws each tests.csv that `path` names or holds (in any subfolder) as the learning curve beside it.
 fn plot(path: &std::path::Path) -> Result<()> {
     let files: Vec<PathBuf> = if path.is_file() {
         vec![path.to_path_buf()]
     } else if path.join("tests.csv").is_file() {
         vec![path.join("tests.csv")]
     } else {
-        let mut found: Vec<PathBuf> = std::fs::read_dir(path)
-            .with_context(|| format!("{} is neither a run directory nor a tests.csv", path.display()))?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.file_name().is_some_and(|n| n.to_string_lossy().ends_with("tests.csv")))
-            .collect();
+        anyhow::ensure!(path.is_dir(), "{} is neither a run directory nor a tests.csv", path.display());
+        let mut found = Vec::new();
+        find_tests(path, &mut found)?;
         found.sort();
-        anyhow::ensure!(!found.is_empty(), "{} holds no tests.csv and no *tests.csv files", path.display());
+        anyhow::ensure!(!found.is_empty(), "{} holds no tests.csv and no *tests.csv files (searched its subfolders too)", path.display());
         found
     };
     for file in files {
