@@ -79,7 +79,7 @@ mod named {
 }
 
 /// Who acts in an episode, and what happens to the transitions.
-pub(crate) trait Agent {
+pub trait Agent {
     fn act(&mut self, state: &[f32]) -> Vec<f32>;
     /// Receives every transition that may be learned from.
     fn learn(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool) -> Result<()>;

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use quaid_models::burn::prelude::Device;
-use quaid_models::{Actor, td3};
+use quaid_models::{Actor, GruEncoder, td3};
 use serde::Serialize;
 
 use crate::config::TrainConfig;
@@ -13,7 +13,7 @@ use crate::env::{EpisodeKind, Environment};
 use crate::episode::{Agent, TestRound, mean_round, run_episode};
 
 /// A saved policy, run without exploration.
-struct Policy<'a>(&'a Actor, &'a Device);
+pub struct Policy<'a>(pub &'a Actor, pub &'a Device);
 
 impl Agent for Policy<'_> {
     fn act(&mut self, state: &[f32]) -> Vec<f32> {
@@ -34,17 +34,23 @@ pub struct Evaluation {
     pub mean: TestRound,
 }
 
-/// Loads the policy of `checkpoint` (actor + frozen encoder: nothing else is needed, as a run saved them with the run's
-/// `config`) and runs `rounds` rounds of non-exploration test episodes on `env`, one per heading
-/// offset — what a test round during training does.
-pub fn evaluate(config: &TrainConfig, env: &mut dyn Environment, checkpoint: &Path, offsets_deg: &[f64], rounds: usize) -> Result<Evaluation> {
-    anyhow::ensure!(rounds > 0 && !offsets_deg.is_empty(), "evaluation needs at least one round and one heading offset");
+/// The frozen encoder and the actor of `checkpoint`, shaped by the run's `config` for `env`.
+pub fn load_policy(config: &TrainConfig, env: &dyn Environment, checkpoint: &Path) -> Result<(GruEncoder, Actor, Device)> {
     let device = config.run.backend.device()?;
     let obs_dim = env.obs_dim();
     let encoder = config.encoder.init(obs_dim, config.seed ^ 0x6e7c_0de7, &device);
     let encoder = encoder.load(&checkpoint.join("encoder.bpk")).with_context(|| format!("loading the encoder of {}", checkpoint.display()))?;
     let actor = td3::load_actor(&config.td3, obs_dim + encoder.hidden(), env.act_dim(), checkpoint, &device)
         .with_context(|| format!("loading the actor of {} (does it match the run's config.toml?)", checkpoint.display()))?;
+    Ok((encoder, actor, device))
+}
+
+/// Loads the policy of `checkpoint` (actor + frozen encoder: nothing else is needed, as a run saved them with the run's
+/// `config`) and runs `rounds` rounds of non-exploration test episodes on `env`, one per heading
+/// offset — what a test round during training does.
+pub fn evaluate(config: &TrainConfig, env: &mut dyn Environment, checkpoint: &Path, offsets_deg: &[f64], rounds: usize) -> Result<Evaluation> {
+    anyhow::ensure!(rounds > 0 && !offsets_deg.is_empty(), "evaluation needs at least one round and one heading offset");
+    let (encoder, actor, device) = load_policy(config, env, checkpoint)?;
     let names: Vec<&str> = env.metrics().iter().map(|(n, _)| *n).collect();
     let mut all = Vec::new();
     for round in 0..rounds {

@@ -16,6 +16,7 @@ pub mod plot;
 pub mod replay;
 pub mod report;
 pub mod train;
+pub mod validate;
 #[cfg(feature = "cli")]
 pub mod twin;
 

@@ -29,6 +29,9 @@ enum Command {
     Twin(TwinArgs),
     /// Run a saved policy without exploration and report the test-round figures.
     Eval(EvalArgs),
+    /// Follow a course with a saved policy (a new heading toward the next waypoint every
+    /// period_s) and write validation.json and trajectory.csv.
+    Validate(ValidateArgs),
     /// Print a markdown table of finished runs, grouped by name without `-seedN` (mean ± sd).
     Summarize {
         /// Run directories.
@@ -86,6 +89,31 @@ struct EvalArgs {
     /// Also write the result as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+struct ValidateArgs {
+    /// A checkpoint directory, as for `quaid eval`.
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// The training configuration the policy was trained with (default: as `quaid eval` finds it).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// A built-in course (line, quasi_circle, figure_eight) or a TOML / CSV file of waypoints.
+    #[arg(long)]
+    course: String,
+    /// Seconds between headings (the paper: 5).
+    #[arg(long, default_value_t = 5.0)]
+    period_s: f64,
+    /// Give up after this long (robot clock), seconds.
+    #[arg(long, default_value_t = 180.0)]
+    max_time_s: f64,
+    /// Seed of the twin.
+    #[arg(long, default_value_t = 1000)]
+    seed: u64,
+    /// Where to write validation.json and trajectory.csv (default: runs/validate-<course>).
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -176,6 +204,7 @@ fn main() -> Result<()> {
             Ok(())
         }
         Command::Plot { run } => plot(&run),
+        Command::Validate(args) => validate(args),
     }
 }
 
@@ -222,14 +251,55 @@ fn count(n: impl Into<u64>, what: &str) -> String {
     if n == 1 { format!("1 {what}") } else { format!("{n} {what}s") }
 }
 
-fn eval(args: EvalArgs) -> Result<()> {
-    // A shipped policy carries its config.toml; a run's checkpoint finds the run's.
-    let config_path = match &args.config {
+/// The training configuration of a checkpoint: `--config`, else the one inside it (a shipped
+/// policy), else the run's two levels up.
+fn checkpoint_config(checkpoint: &std::path::Path, config: &Option<PathBuf>) -> Result<TrainConfig> {
+    let config_path = match config {
         Some(p) => p.clone(),
-        None if args.checkpoint.join("config.toml").is_file() => args.checkpoint.join("config.toml"),
-        None => args.checkpoint.join("../../config.toml"),
+        None if checkpoint.join("config.toml").is_file() => checkpoint.join("config.toml"),
+        None => checkpoint.join("../../config.toml"),
     };
-    let mut config = TrainConfig::load(&config_path).with_context(|| format!("the run's configuration (pass --config if {} is not it)", config_path.display()))?;
+    TrainConfig::load(&config_path).with_context(|| format!("the run's configuration (pass --config if {} is not it)", config_path.display()))
+}
+
+fn validate(args: ValidateArgs) -> Result<()> {
+    let course = quaid_learner::course::Course::load(&args.course)?;
+    let follow = quaid_learner::course::FollowConfig { period_s: args.period_s, ..Default::default() };
+    follow.validate()?;
+    let config = checkpoint_config(&args.checkpoint, &args.config)?;
+    // The twin puts the robot at the course's start, facing the next waypoint (on hardware a
+    // person does).
+    let mut twin = twin_config(&config)?;
+    twin.seed = args.seed;
+    let (start, yaw) = course.start();
+    twin.platform.start_m = [start[0] as f32, start[1] as f32];
+    twin.platform.start_yaw_rad = yaw as f32;
+    let link = open_link(&config, twin).context("opening the link to the robot")?;
+    let mut env = RobotEnv::new(link, &config, &robot_config(&config)?, config.link.telemetry_timeout())?;
+    let (encoder, actor, device) = quaid_learner::eval::load_policy(&config, &env, &args.checkpoint)?;
+    let max_steps = (args.max_time_s / 0.05).ceil() as usize;
+    let name = course.name.clone();
+    let v = quaid_learner::validate::follow(&mut env, &encoder, &mut quaid_learner::eval::Policy(&actor, &device), course, follow, max_steps)?;
+    let out = args.out.unwrap_or_else(|| PathBuf::from(format!("runs/validate-{name}")));
+    v.save(&out)?;
+    println!(
+        "{name}: {} — {}/{} waypoints in {:.1} s, {} intervention(s), path {:.2} m, cross-track mean {:.3} m, max {:.3} m{}",
+        if v.completed { "completed" } else { "not completed" },
+        v.waypoints_reached,
+        v.waypoints,
+        v.time_s,
+        v.interventions,
+        v.path_m,
+        v.cross_track_mean_m,
+        v.cross_track_max_m,
+        v.stopped.as_ref().map(|s| format!(" ({s})")).unwrap_or_default()
+    );
+    println!("written: {}/validation.json, {}/trajectory.csv", out.display(), out.display());
+    Ok(())
+}
+
+fn eval(args: EvalArgs) -> Result<()> {
+    let mut config = checkpoint_config(&args.checkpoint, &args.config)?;
     // The policy's encoder and networks are rebuilt with the training seed's shapes, then loaded;
     // only the twin gets the evaluation seed.
     let mut twin = twin_config(&config)?;

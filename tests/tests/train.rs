@@ -390,3 +390,40 @@ fn the_shipped_policies_still_walk() {
         assert!(distance >= 1.0, "{strategy}: {distance} m along the heading");
     }
 }
+
+#[test]
+fn a_shipped_policy_follows_the_line_and_the_quasi_circle() {
+    use quaid_learner::course::{Course, FollowConfig};
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../learner/results/policies/paper-normal");
+    let config = TrainConfig::load(&dir.join("config.toml")).unwrap();
+    // (course, heading period, most cross-track error allowed): measured 2.7 m along the line in
+    // 6.1 s, 0.07 m off it at most; the circle in 30 s, 0.40 m off at most (period 1 s: at 0.45
+    // m/s the paper's 5 s carries this robot off the platform between headings).
+    for (name, period_s, max_xt) in [("line", 5.0, 0.2), ("quasi_circle", 1.0, 0.6)] {
+        let course = Course::load(name).unwrap();
+        let mut twin = quaid_learner::twin::twin_config(&config).unwrap();
+        twin.seed = 1000;
+        let (start, yaw) = course.start();
+        twin.platform.start_m = [start[0] as f32, start[1] as f32];
+        twin.platform.start_yaw_rad = yaw as f32;
+        let link = open_link(&config.link, twin).unwrap();
+        let mut env = RobotEnv::new(link, &config, &quaid_learner::twin::robot_config(&config).unwrap(), Duration::from_secs(2)).unwrap();
+        let (encoder, actor, device) = quaid_learner::eval::load_policy(&config, &env, &dir).unwrap();
+        let follow = FollowConfig { period_s, ..Default::default() };
+        let v = quaid_learner::validate::follow(&mut env, &encoder, &mut quaid_learner::eval::Policy(&actor, &device), course.clone(), follow, 1200).unwrap();
+        assert!(v.completed, "{name}: {v:?}");
+        assert_eq!((v.waypoints_reached, v.interventions), (course.waypoints.len() - 1, 0), "{name}");
+        assert!(v.cross_track_max_m <= max_xt, "{name}: {} m off the course", v.cross_track_max_m);
+        assert!(v.path_m >= 0.95 * 2.8 && v.trajectory.len() > 20, "{name}: path {} m", v.path_m);
+        // The headings point at the waypoints: on the line, always straight ahead (±0.2 rad).
+        if name == "line" {
+            assert!(v.trajectory.iter().all(|r| r.heading_rad.abs() < 0.2), "{:?}", v.trajectory.iter().map(|r| r.heading_rad).collect::<Vec<_>>());
+        }
+        let out = out_dir(&format!("validate-{name}"));
+        v.save(&out).unwrap();
+        let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+        assert_eq!(csv.lines().count(), v.trajectory.len() + 1);
+        assert!(std::fs::read_to_string(out.join("validation.json")).unwrap().contains("\"completed\": true"));
+        std::fs::remove_dir_all(out).ok();
+    }
+}

@@ -79,6 +79,11 @@ pub trait Environment {
     fn set_heading(&mut self, _heading_rad: f64) -> Result<()> {
         bail!("this environment has no heading to set")
     }
+    /// Where the robot is by the last sample: position (x, y) in metres, yaw in radians, and the
+    /// robot's clock in seconds (None where the environment has no body).
+    fn pose_now(&self) -> Option<([f64; 2], f64, f64)> {
+        None
+    }
 }
 
 /// The quadruped over a link (in-process twin, twin over MQTT, or hardware).
@@ -236,6 +241,10 @@ impl Environment for RobotEnv {
         ensure!(heading_rad.is_finite(), "the heading {heading_rad} is not finite");
         self.heading = wrap(heading_rad);
         Ok(())
+    }
+
+    fn pose_now(&self) -> Option<([f64; 2], f64, f64)> {
+        self.last.map(|s| (s.xy, s.yaw, s.t_us as f64 / 1e6))
     }
 
     fn metrics(&self) -> &'static [(&'static str, Agg)] {
