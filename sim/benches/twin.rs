@@ -40,6 +40,7 @@ fn main() {
         ("default + IMU + range sensor", "[imu]\nenabled = true\n[range]\nenabled = true"),
         ("default, no contact recycling", "[physics]\ncontact_recycling = false"),
         ("default, friction outside bias pass (creeps)", "[physics]\nfriction_in_bias_pass = false"),
+        ("default without leg-to-leg collisions", "[physics]\nself_collisions = false"),
     ];
     println!("| configuration | gait | control steps/s | × real time | ratio to default | ratio to MuJoCo Ant |");
     println!("|---|---|---|---|---|---|");
