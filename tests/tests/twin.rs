@@ -281,7 +281,7 @@ fn leaving_the_platform_triggers_exactly_one_intervention() {
 #[test]
 fn the_reference_gait_walks_forward_and_steers() {
     // The inverse-kinematics trot and crawl, open loop, 8 s from the platform's centre (trot
-    // 1.19-1.32 m, crawl 0.33-0.34 m over seeds 0-2; README "The twin")...
+    // 1.05-1.19 m, crawl 0.31-0.34 m over seeds 0-2; README "The twin")...
     for (pattern, duty, min_forward) in [("trot", 0.5, 0.9), ("crawl", 0.75, 0.25)] {
         for seed in 0..2 {
             let cfg = format!("seed = {seed}\n[gait]\npattern = \"{pattern}\"\nduty = {duty}");
