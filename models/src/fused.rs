@@ -240,8 +240,8 @@ fn concat(obs: &[f32], act: &[f32], n: usize) -> Vec<f32> {
     x
 }
 
-/// What one half-batch contributes to a critic step: gradients of q1 and q2 (summed, not yet
-/// averaged over the other half), Σ(q1 − y)² + Σ(q2 − y)²... kept per term, and Σ q1.
+/// What one half-batch contributes to a critic step: the gradients of q1 and q2 over its rows
+/// (the other half's are added after), Σ(q1 − y)², Σ(q2 − y)² and Σ q1.
 struct CriticPart {
     g1: Vec<f32>,
     g2: Vec<f32>,
@@ -259,7 +259,6 @@ pub(crate) struct Hyper {
 impl FusedNets {
     fn critic_part(&self, r: &Rows, h: &Hyper) -> CriticPart {
         let n = r.n;
-        let act_dim = r.act.len() / n;
         // The TD target: smoothed target action, the smaller target critic.
         let mut next_act = self.actor_target.forward(r.next_obs.to_vec(), n).out;
         for (a, &e) in next_act.iter_mut().zip(r.noise) {
@@ -268,7 +267,6 @@ impl FusedNets {
         let xt = concat(r.next_obs, &next_act, n);
         let (t1, t2) = (self.q1_target.forward(xt.clone(), n).out, self.q2_target.forward(xt, n).out);
         let y: Vec<f32> = (0..n).map(|i| r.rew[i] + (1.0 - r.done[i]) * t1[i].min(t2[i]) * h.gamma).collect();
-        debug_assert_eq!(act_dim * n, r.act.len());
         // Both critics regress on it: loss = mean (q1 − y)² + mean (q2 − y)² over the whole batch.
         let x = concat(r.obs, r.act, n);
         let (tape1, tape2) = (self.q1.forward(x.clone(), n), self.q2.forward(x, n));
