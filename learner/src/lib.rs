@@ -9,6 +9,8 @@ pub mod env;
 mod error;
 pub mod episode;
 pub mod eval;
+#[cfg(feature = "cli")]
+pub mod experiment;
 pub mod heading;
 pub mod learner;
 pub mod logs;

@@ -7,17 +7,26 @@ use std::path::Path;
 use anyhow::{Context, Result};
 
 use crate::episode::{EpisodeRecord, TestRound};
-use crate::plot::Series;
+use crate::plot::{Line, Panel};
 
-/// Mean test return and each test metric against training steps.
-pub fn learning_curve(rounds: &[TestRound]) -> String {
-    let mut panels = vec![Series { title: "mean test return".into(), points: rounds.iter().map(|r| (r.after_step as f64, r.mean_return)).collect() }];
-    for (i, (name, _)) in rounds.first().map(|r| r.metrics.clone()).unwrap_or_default().iter().enumerate() {
-        if !name.starts_with("r_") {
-            panels.push(Series { title: name.clone(), points: rounds.iter().map(|r| (r.after_step as f64, r.metrics[i].1)).collect() });
-        }
+/// The learning-curve panels of one or more runs (one line each, labelled): mean test return and
+/// each test metric (reward terms `r_*` left out) against training steps.
+pub fn curve_panels(runs: &[(String, Vec<TestRound>)]) -> Vec<Panel> {
+    let names: Vec<String> = runs.iter().find_map(|(_, r)| r.first()).map(|r| r.metrics.iter().map(|(n, _)| n.clone()).collect()).unwrap_or_default();
+    let panel = |title: &str, value: &dyn Fn(&TestRound) -> f64| Panel {
+        title: title.to_string(),
+        lines: runs.iter().map(|(label, rounds)| Line { label: label.clone(), points: rounds.iter().map(|r| (r.after_step as f64, value(r))).collect() }).collect(),
+    };
+    let mut panels = vec![panel("mean test return", &|r| r.mean_return)];
+    for name in names.iter().filter(|n| !n.starts_with("r_")) {
+        panels.push(panel(name, &|r| r.metrics.iter().find(|(n, _)| n == name).map_or(f64::NAN, |m| m.1)));
     }
-    crate::plot::svg("training steps", &panels)
+    panels
+}
+
+/// A run's learning curve as `learning_curve.svg` and `.png` in `dir`.
+pub fn learning_curve(dir: &Path, rounds: &[TestRound]) -> Result<[std::path::PathBuf; 2]> {
+    crate::plot::curves(&dir.join("learning_curve"), "training steps", &curve_panels(&[("run".into(), rounds.to_vec())]))
 }
 
 /// Reads a run's `tests.csv` back.

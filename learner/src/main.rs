@@ -29,16 +29,30 @@ enum Command {
     Twin(TwinArgs),
     /// Run a saved policy without exploration and report the test-round figures.
     Eval(EvalArgs),
-    /// Follow a course with a saved policy (a new heading toward the next waypoint every
-    /// period_s) and write validation.json and trajectory.csv.
+    /// Follow a course with a saved policy or the scripted walker (a new heading toward the
+    /// next waypoint every period_s) and write validation.json, trajectory.csv and its picture.
     Validate(ValidateArgs),
+    /// The paper's study in one command: for each strategy and seed, train, validate the best
+    /// policy on every course, and write tables, learning curves and trajectories into one
+    /// folder. A stopped experiment continues where it stopped.
+    Experiment {
+        /// The experiment file (the paper's: learner/configs/experiment.toml).
+        #[arg(long, default_value = "learner/configs/experiment.toml")]
+        config: PathBuf,
+        /// A scaled-down version end to end in a few minutes (the file's [quick] section).
+        #[arg(long)]
+        quick: bool,
+        /// Output folder (default: runs/experiment-<name>[-quick]).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Print a markdown table of finished runs, grouped by name without `-seedN` (mean ± sd).
     Summarize {
         /// Run directories.
         #[arg(required = true)]
         runs: Vec<PathBuf>,
     },
-    /// Draw a run's learning curve (its tests.csv) as RUN/learning_curve.svg.
+    /// Draw a run's learning curve (its tests.csv) as RUN/learning_curve.{svg,png}.
     Plot {
         /// A run directory (its tests.csv), a tests.csv file, or a folder holding `*tests.csv`
         /// files in it or its subfolders (learner/results): each is drawn beside itself as
@@ -94,8 +108,12 @@ struct EvalArgs {
 #[derive(clap::Args)]
 struct ValidateArgs {
     /// A checkpoint directory, as for `quaid eval`.
-    #[arg(long)]
-    checkpoint: PathBuf,
+    #[arg(long, required_unless_present = "walker")]
+    checkpoint: Option<PathBuf>,
+    /// No policy: the scripted steering walker (the reference gait, its stride per side set from
+    /// the yaw error) follows the course — a check of the robot, the link and the course.
+    #[arg(long, conflicts_with = "checkpoint")]
+    walker: bool,
     /// The training configuration the policy was trained with (default: as `quaid eval` finds it).
     #[arg(long)]
     config: Option<PathBuf>,
@@ -205,7 +223,18 @@ fn main() -> Result<()> {
         }
         Command::Plot { run } => plot(&run),
         Command::Validate(args) => validate(args),
+        Command::Experiment { config, quick, out } => experiment(&config, quick, out),
     }
+}
+
+fn experiment(path: &std::path::Path, quick: bool, out: Option<PathBuf>) -> Result<()> {
+    let (config, base_dir) = quaid_learner::experiment::ExperimentConfig::load(path)?;
+    let out = out.unwrap_or_else(|| PathBuf::from(format!("runs/experiment-{}{}", config.name, if quick { "-quick" } else { "" })));
+    let seeds = if quick { config.quick.seeds.len() } else { config.seeds.len() };
+    eprintln!("experiment `{}`{}: {} strategies × {} seeds, {} at a time, into {}", config.name, if quick { " (quick)" } else { "" }, config.strategies.len(), seeds, config.jobs, out.display());
+    let results = quaid_learner::experiment::run(&config, &base_dir, &out, quick)?;
+    println!("{} runs trained and validated; the report: {}", results.len(), out.join("summary.md").display());
+    Ok(())
 }
 
 /// Every `*tests.csv` under `dir`, its subfolders included.
@@ -237,10 +266,9 @@ fn plot(path: &std::path::Path) -> Result<()> {
     };
     for file in files {
         let rounds = quaid_learner::logs::read_tests(&file)?;
-        let name = file.file_name().map(|n| n.to_string_lossy().replace("tests.csv", "learning_curve.svg")).unwrap_or_default();
-        let out = file.with_file_name(name);
-        std::fs::write(&out, quaid_learner::logs::learning_curve(&rounds)).with_context(|| format!("writing {}", out.display()))?;
-        println!("{} drawn in {}", count(rounds.len() as u64, "test round"), out.display());
+        let name = file.file_name().map(|n| n.to_string_lossy().replace("tests.csv", "learning_curve")).unwrap_or_default();
+        let [svg, png] = quaid_learner::plot::curves(&file.with_file_name(name), "training steps", &quaid_learner::logs::curve_panels(&[("run".into(), rounds.clone())]))?;
+        println!("{} drawn in {} and {}", count(rounds.len() as u64, "test round"), svg.display(), png.display());
     }
     Ok(())
 }
@@ -266,24 +294,19 @@ fn validate(args: ValidateArgs) -> Result<()> {
     let course = quaid_learner::course::Course::load(&args.course)?;
     let follow = quaid_learner::course::FollowConfig { period_s: args.period_s, ..Default::default() };
     follow.validate()?;
-    let config = checkpoint_config(&args.checkpoint, &args.config)?;
-    // The twin puts the robot at the course's start, facing the next waypoint (on hardware a
-    // person does).
-    let mut twin = twin_config(&config)?;
-    twin.seed = args.seed;
-    let (start, yaw) = course.start();
-    twin.platform.start_m = [start[0] as f32, start[1] as f32];
-    twin.platform.start_yaw_rad = yaw as f32;
-    let link = open_link(&config, twin).context("opening the link to the robot")?;
-    let mut env = RobotEnv::new(link, &config, &robot_config(&config)?, config.link.telemetry_timeout())?;
-    let (encoder, actor, device) = quaid_learner::eval::load_policy(&config, &env, &args.checkpoint)?;
-    let max_steps = (args.max_time_s / 0.05).ceil() as usize;
-    let name = course.name.clone();
-    let v = quaid_learner::validate::follow(&mut env, &encoder, &mut quaid_learner::eval::Policy(&actor, &device), course, follow, max_steps)?;
-    let out = args.out.unwrap_or_else(|| PathBuf::from(format!("runs/validate-{name}")));
+    let config = match &args.checkpoint {
+        Some(checkpoint) => checkpoint_config(checkpoint, &args.config)?,
+        None => args.config.as_deref().map_or_else(|| Ok(TrainConfig::default()), TrainConfig::load)?,
+    };
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("runs/validate-{}", course.name)));
+    let v = match &args.checkpoint {
+        Some(checkpoint) => quaid_learner::experiment::validate_policy(&config, checkpoint, &course, &follow, args.max_time_s, args.seed)?,
+        None => quaid_learner::experiment::validate_walker(&config, &course, &follow, args.max_time_s, args.seed)?,
+    };
     v.save(&out)?;
     println!(
-        "{name}: {} — {}/{} waypoints in {:.1} s, {} intervention(s), path {:.2} m, cross-track mean {:.3} m, max {:.3} m{}",
+        "{}: {} — {}/{} waypoints in {:.1} s, {} intervention(s), path {:.2} m, cross-track mean {:.3} m, max {:.3} m{}",
+        course.name,
         if v.completed { "completed" } else { "not completed" },
         v.waypoints_reached,
         v.waypoints,
@@ -294,7 +317,7 @@ fn validate(args: ValidateArgs) -> Result<()> {
         v.cross_track_max_m,
         v.stopped.as_ref().map(|s| format!(" ({s})")).unwrap_or_default()
     );
-    println!("written: {}/validation.json, {}/trajectory.csv", out.display(), out.display());
+    println!("written: validation.json, trajectory.csv, trajectory.svg, trajectory.png in {}", out.display());
     Ok(())
 }
 
@@ -357,7 +380,7 @@ fn train(args: TrainArgs) -> Result<()> {
         LinkKind::Mqtt => format!("robot `{}` via {}", config.link.robot, config.link.broker),
     };
     eprintln!("training {steps} steps on {on} ({:?} schedule, {:?} heading resets) into {}", config.run.schedule, config.heading.strategy, out.display());
-    let summary = quaid_learner::train(&config, &mut env, &out, &TrainOptions { steps: args.steps, progress: !args.quiet })?;
+    let summary = quaid_learner::train(&config, &mut env, &out, &TrainOptions { steps: args.steps, progress: !args.quiet, ..Default::default() })?;
     println!(
         "{}, {}, {} in {:.0} s ({:.0} steps/s)",
         count(summary.steps, "step"),

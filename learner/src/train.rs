@@ -31,6 +31,9 @@ pub struct TrainOptions {
     pub steps: Option<u64>,
     /// Draw a progress bar (also prints one line per test round).
     pub progress: bool,
+    /// Draw progress on this bar instead (one of several, e.g. in `quaid experiment`); its
+    /// prefix names the run. Test rounds are not printed.
+    pub bar: Option<ProgressBar>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -70,8 +73,13 @@ pub fn train(config: &TrainConfig, env: &mut dyn Environment, out: &Path, option
     let mut tests_csv = csv(out, "tests.csv", &format!("after_step,mean_return,{}", metric_names.join(",")))?;
 
     let total = options.steps.unwrap_or(config.total_steps());
-    let bar = if options.progress { ProgressBar::new(total) } else { ProgressBar::hidden() };
-    bar.set_style(ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} steps ({per_sec}, eta {eta}) {msg}").expect("template").progress_chars("=> "));
+    let bar = match &options.bar {
+        Some(bar) => bar.clone(),
+        None if options.progress => ProgressBar::new(total),
+        None => ProgressBar::hidden(),
+    };
+    bar.set_length(total);
+    bar.set_style(ProgressStyle::with_template("{prefix}{elapsed_precise} [{bar:30}] {pos}/{len} steps ({per_sec}, eta {eta}) {msg}").expect("template").progress_chars("=> "));
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0xe7_910e);
     let noise = Normal::new(0.0, config.run.exploration_noise.max(1e-12)).expect("finite σ");
     let began = Instant::now();
@@ -102,7 +110,7 @@ pub fn train(config: &TrainConfig, env: &mut dyn Environment, out: &Path, option
                 let round = test_round(config, env, &encoder, &mut learner, episode, step, &mut episodes_csv, &metric_names)?;
                 write_row(&mut tests_csv, step, &round)?;
                 curve.push(round.clone());
-                std::fs::write(out.join("learning_curve.svg"), learning_curve(&curve))?;
+                learning_curve(out, &curve)?;
                 learner.save(&out.join("checkpoints/latest"), &encoder, step, Some(&round))?;
                 let improved = best.as_ref().is_none_or(|b| round.mean_return > b.mean_return);
                 if improved {
@@ -116,7 +124,11 @@ pub fn train(config: &TrainConfig, env: &mut dyn Environment, out: &Path, option
                     round.metrics.iter().filter(|(n, _)| !n.starts_with("r_")).map(|(n, v)| format!("{n} {v:.3}")).collect::<Vec<_>>().join("  ")
                 );
                 // Without a terminal (output piped into a log) the bar is hidden: print the line.
-                if bar.is_hidden() && options.progress { eprintln!("{line}") } else { bar.println(line) }
+                match (&options.bar, bar.is_hidden()) {
+                    (Some(_), _) => {}
+                    (None, true) if options.progress => eprintln!("{line}"),
+                    (None, _) => bar.println(line),
+                }
                 last = Some(round);
             }
         }

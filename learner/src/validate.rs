@@ -4,9 +4,10 @@
 use std::io::Write;
 use std::path::Path;
 
-use anyhow::{Context, Result, bail};
-use serde::Serialize;
+use anyhow::{Context, Result, bail, ensure};
+use serde::{Deserialize, Serialize};
 
+use crate::config::{ActionMode, TrainConfig};
 use crate::course::{Course, Decision, FollowConfig, HeadingController};
 use crate::env::{EpisodeKind, Environment};
 use crate::episode::Agent;
@@ -26,7 +27,7 @@ pub struct TrajectoryRow {
 }
 
 /// What `quaid validate` writes as `validation.json`.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Validation {
     pub course: Course,
     pub follow: FollowConfig,
@@ -46,10 +47,11 @@ pub struct Validation {
     pub trajectory: Vec<TrajectoryRow>,
 }
 
-/// Runs `agent` (a policy without exploration) on `env` along `course` for at most `max_steps`
-/// control steps. The robot should stand at the course's start (the twin is put there by the
-/// caller); the run starts from wherever it is.
-pub fn follow(env: &mut dyn Environment, encoder: &GruEncoder, agent: &mut dyn Agent, course: Course, cfg: FollowConfig, max_steps: usize) -> Result<Validation> {
+/// Runs `agent` (a policy without exploration) on `env` along `course` for at most `max_time_s`
+/// of the robot's clock. The robot should stand at the course's start (the twin is put there by
+/// the caller); the run starts from wherever it is.
+pub fn follow(env: &mut dyn Environment, encoder: &GruEncoder, agent: &mut dyn Agent, course: Course, cfg: FollowConfig, max_time_s: f64) -> Result<Validation> {
+    ensure!(max_time_s.is_finite() && max_time_s > 0.0, "the validation's time limit must be a positive number of seconds, got {max_time_s}");
     course.validate()?;
     cfg.validate()?;
     let mut ctl = HeadingController::new(course.clone(), cfg.clone());
@@ -60,10 +62,10 @@ pub fn follow(env: &mut dyn Environment, encoder: &GruEncoder, agent: &mut dyn A
     let mut state = [obs.as_slice(), &h].concat();
     let mut rows = Vec::new();
     let (mut path, mut xt_sum, mut xt_max, mut n) = (0.0, 0.0, 0.0f64, 0usize);
-    let mut stopped = Some(format!("time ran out after {max_steps} steps"));
+    let mut stopped = Some(format!("time ran out after {max_time_s} s"));
     let mut interventions = 0;
     let mut t = t0;
-    for step in 0..=max_steps {
+    loop {
         let reached_before = ctl.reached();
         let event = match ctl.step(t - t0, p) {
             Decision::Done => {
@@ -87,7 +89,7 @@ pub fn follow(env: &mut dyn Environment, encoder: &GruEncoder, agent: &mut dyn A
         rows.push(TrajectoryRow { t_s: t - t0, x_m: p[0], y_m: p[1], yaw_rad: yaw, heading_rad: heading, waypoint: ctl.reached(), event });
         let xt = course.cross_track_m(p);
         (xt_sum, xt_max, n) = (xt_sum + xt, xt_max.max(xt), n + 1);
-        if stopped.is_none() || step == max_steps {
+        if stopped.is_none() || t - t0 >= max_time_s {
             break;
         }
         let action = agent.act(&state);
@@ -101,6 +103,7 @@ pub fn follow(env: &mut dyn Environment, encoder: &GruEncoder, agent: &mut dyn A
         state = [out.obs.as_slice(), &h].concat();
         let (q, _, tq) = env.pose_now().expect("a pose once there was one");
         path += (q[0] - p[0]).hypot(q[1] - p[1]);
+        ensure!(tq > t, "the robot's clock did not advance over a control step ({t} → {tq} s)");
         (p, t) = (q, tq);
     }
     Ok(Validation {
@@ -120,8 +123,75 @@ pub fn follow(env: &mut dyn Environment, encoder: &GruEncoder, agent: &mut dyn A
     })
 }
 
+/// A scripted walker that steers: the reference gait without a residual, the stride of each side
+/// set from the observed yaw error (the outer side longer, the inner side shorter or backwards).
+/// It validates the validation — courses, heading controller, metrics — without a learned
+/// policy, and checks a robot and its twin before anything is trained on them.
+pub struct SteeringWalker {
+    yaw_error_index: usize,
+    actions: usize,
+    stride_modulation: f32,
+    /// Stride-scale difference between the sides per radian of yaw error …
+    pub gain: f32,
+    /// … at most this much (each side ± this around the forward stride).
+    pub max_turn: f32,
+    /// The forward stride scale when the turn saturates (1 when going straight).
+    pub forward_min: f32,
+}
+
+impl SteeringWalker {
+    /// For a configuration in gait mode that observes the yaw error (in radians, not squashed).
+    pub fn new(config: &TrainConfig) -> Result<Self> {
+        let o = &config.observation;
+        ensure!(config.action.mode == ActionMode::Gait, "the steering walker needs action.mode = \"gait\" (it steers by the stride of each side)");
+        ensure!(config.action.stride_modulation > 0.0, "the steering walker needs action.stride_modulation > 0");
+        ensure!(o.yaw_error && o.yaw_error_squash_deg == 0.0, "the steering walker needs observation.yaw_error on and yaw_error_squash_deg = 0");
+        let yaw_error_index = [o.time_since_action, o.distance, o.current].iter().filter(|&&on| on).count();
+        // Tuned on the twin (tests/tests/train.rs): a saturated turn of ±0.7 in place beats a
+        // wider one (±1: it falls; ±1.5 or turning while striding forward: it circles a waypoint).
+        Ok(Self { yaw_error_index, actions: quaid_robot::NUM_SERVOS + 2, stride_modulation: config.action.stride_modulation as f32, gain: 3.0, max_turn: 0.7, forward_min: 0.0 })
+    }
+}
+
+impl Agent for SteeringWalker {
+    fn act(&mut self, state: &[f32]) -> Vec<f32> {
+        // yaw − heading > 0: the robot points left of the heading, so it turns right: a longer
+        // left stride, a shorter right one.
+        let turn = (self.gain * state[self.yaw_error_index]).clamp(-self.max_turn, self.max_turn);
+        let forward = 1.0 - (1.0 - self.forward_min) * turn.abs() / self.max_turn;
+        let action = |scale: f32| ((scale - 1.0) / self.stride_modulation).clamp(-1.0, 1.0);
+        let mut a = vec![0.0; self.actions];
+        a[quaid_robot::NUM_SERVOS] = action(forward + turn);
+        a[quaid_robot::NUM_SERVOS + 1] = action(forward - turn);
+        a
+    }
+    fn learn(&mut self, _: &[f32], _: &[f32], _: f32, _: &[f32], _: bool) -> Result<()> {
+        Ok(())
+    }
+}
+
 impl Validation {
-    /// Writes `validation.json` and `trajectory.csv` into `dir`.
+    /// The positions it went through (from the trajectory).
+    pub fn path(&self, label: &str) -> crate::plot::Path2 {
+        crate::plot::Path2 { label: label.to_string(), points: self.trajectory.iter().map(|r| [r.x_m, r.y_m]).collect(), stalls: self.stalls.clone() }
+    }
+
+    /// One line: completed or not, waypoints, time, interventions, path, cross-track error.
+    pub fn describe(&self) -> String {
+        format!(
+            "{} — {}/{} waypoints in {:.1} s, {} intervention(s), path {:.2} m, cross-track mean {:.3} m, max {:.3} m",
+            if self.completed { "completed" } else { "not completed" },
+            self.waypoints_reached,
+            self.waypoints,
+            self.time_s,
+            self.interventions,
+            self.path_m,
+            self.cross_track_mean_m,
+            self.cross_track_max_m,
+        )
+    }
+
+    /// Writes `validation.json`, `trajectory.csv` and its picture `trajectory.{svg,png}` into `dir`.
     pub fn save(&self, dir: &Path) -> Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         std::fs::write(dir.join("validation.json"), serde_json::to_string_pretty(self)?).context("writing validation.json")?;
@@ -131,6 +201,8 @@ impl Validation {
             writeln!(csv, "{:.3},{:.4},{:.4},{:.4},{:.4},{},{}", r.t_s, r.x_m, r.y_m, r.yaw_rad, r.heading_rad, r.waypoint, r.event)?;
         }
         csv.flush()?;
+        let title = format!("{}: {}", self.course.name, if self.completed { "completed" } else { "not completed" });
+        crate::plot::trajectory(&dir.join("trajectory"), &title, &self.course, &[self.path("robot")])?;
         Ok(())
     }
 }

@@ -115,7 +115,7 @@ fn r_td3_learns_to_reach_a_point() {
     let config = config(SMALL);
     let out = out_dir("reach");
     let mut env = Reach { x: [0.0; 2], rng: 0x1234_5678 };
-    let summary = train(&config, &mut env, &out, &TrainOptions { steps: Some(3000), progress: false }).unwrap();
+    let summary = train(&config, &mut env, &out, &TrainOptions { steps: Some(3000), ..Default::default() }).unwrap();
     let first = std::fs::read_to_string(out.join("tests.csv")).unwrap();
     let returns: Vec<f64> = first.lines().skip(1).map(|l| l.split(',').nth(1).unwrap().parse().unwrap()).collect();
     let best = summary.best.unwrap().mean_return;
@@ -345,7 +345,13 @@ fn training_through_mosquitto_to_the_twin_is_the_in_process_run() {
     let saved = std::fs::read_to_string(remote.join("config.toml")).unwrap();
     // The learning curve reads back from tests.csv and draws the same SVG the run wrote.
     let rounds = quaid_learner::logs::read_tests(&remote.join("tests.csv")).unwrap();
-    assert_eq!(quaid_learner::logs::learning_curve(&rounds), std::fs::read_to_string(remote.join("learning_curve.svg")).unwrap());
+    let redrawn = out_dir("curve-redrawn");
+    std::fs::create_dir_all(&redrawn).unwrap();
+    quaid_learner::logs::learning_curve(&redrawn, &rounds).unwrap();
+    for f in ["learning_curve.svg", "learning_curve.png"] {
+        assert_eq!(std::fs::read(redrawn.join(f)).unwrap(), std::fs::read(remote.join(f)).unwrap(), "{f}");
+    }
+    std::fs::remove_dir_all(redrawn).ok();
     assert!(!saved.contains(&password("trainer")), "the broker password is not saved with the run");
     for d in [local, remote] {
         std::fs::remove_dir_all(d).ok();
@@ -410,7 +416,7 @@ fn a_shipped_policy_follows_the_line_and_the_quasi_circle() {
         let mut env = RobotEnv::new(link, &config, &quaid_learner::twin::robot_config(&config).unwrap(), Duration::from_secs(2)).unwrap();
         let (encoder, actor, device) = quaid_learner::eval::load_policy(&config, &env, &dir).unwrap();
         let follow = FollowConfig { period_s, ..Default::default() };
-        let v = quaid_learner::validate::follow(&mut env, &encoder, &mut quaid_learner::eval::Policy(&actor, &device), course.clone(), follow, 1200).unwrap();
+        let v = quaid_learner::validate::follow(&mut env, &encoder, &mut quaid_learner::eval::Policy(&actor, &device), course.clone(), follow, 60.0).unwrap();
         assert!(v.completed, "{name}: {v:?}");
         assert_eq!((v.waypoints_reached, v.interventions), (course.waypoints.len() - 1, 0), "{name}");
         assert!(v.cross_track_max_m <= max_xt, "{name}: {} m off the course", v.cross_track_max_m);
@@ -426,4 +432,41 @@ fn a_shipped_policy_follows_the_line_and_the_quasi_circle() {
         assert!(std::fs::read_to_string(out.join("validation.json")).unwrap().contains("\"completed\": true"));
         std::fs::remove_dir_all(out).ok();
     }
+}
+
+/// Validation without a learned policy: the reference gait steered by its stride per side
+/// (`SteeringWalker`) follows all three courses on the twin at the paper's 5 s heading period.
+#[test]
+fn a_scripted_steering_walker_follows_every_course() {
+    use quaid_learner::course::{Course, FollowConfig};
+    let config = TrainConfig::default();
+    // Measured (seed 1000): line 25.8 s, 0.03 m off at most; quasi-circle 69.0 s, 0.09 m;
+    // figure eight 125.0 s, 0.09 m; no interventions.
+    for (name, max_s) in [("line", 40.0), ("quasi_circle", 100.0), ("figure_eight", 170.0)] {
+        let course = Course::load(name).unwrap();
+        let mut twin = quaid_learner::twin::twin_config(&config).unwrap();
+        twin.seed = 1000;
+        let (start, yaw) = course.start();
+        twin.platform.start_m = [start[0] as f32, start[1] as f32];
+        twin.platform.start_yaw_rad = yaw as f32;
+        let link = open_link(&config.link, twin).unwrap();
+        let mut env = RobotEnv::new(link, &config, &quaid_learner::twin::robot_config(&config).unwrap(), Duration::from_secs(2)).unwrap();
+        let device = config.run.backend.device().unwrap();
+        let encoder = config.encoder.init(quaid_learner::Environment::obs_dim(&env), 0, &device);
+        let mut walker = quaid_learner::validate::SteeringWalker::new(&config).unwrap();
+        let v = quaid_learner::validate::follow(&mut env, &encoder, &mut walker, course.clone(), FollowConfig::default(), 180.0).unwrap();
+        assert!(v.completed, "{name}: {:?}", v.stopped);
+        assert_eq!((v.waypoints_reached, v.interventions), (course.waypoints.len() - 1, 0), "{name}");
+        assert!(v.cross_track_max_m <= 0.15, "{name}: {} m off the course", v.cross_track_max_m);
+        assert!(v.time_s <= max_s, "{name}: {} s", v.time_s);
+        let length: f64 = course.waypoints.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum();
+        assert!(v.path_m >= length - 0.4, "{name}: path {} m of a {length} m course", v.path_m);
+        // The heading controller re-aims at least every 5 s and once per waypoint.
+        let headings = v.trajectory.iter().filter(|r| r.event == "heading" || r.event == "reached").count();
+        assert!(headings >= (v.time_s / 5.0) as usize && headings >= course.waypoints.len() - 1, "{name}: {headings} headings in {} s", v.time_s);
+    }
+    // A configuration it cannot steer is refused by name.
+    let direct = TrainConfig::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../learner/configs/paper-direct.toml")).unwrap();
+    let err = quaid_learner::validate::SteeringWalker::new(&direct).err().unwrap().to_string();
+    assert!(err.contains("action.mode"), "{err}");
 }

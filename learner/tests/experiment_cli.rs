@@ -1,0 +1,93 @@
+//! `quaid experiment --quick` and `quaid validate --walker` end to end, through the binary.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn quaid(args: &[&str]) -> std::process::Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_quaid")).args(args).current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/..")).env("RUST_BACKTRACE", "0").output().unwrap();
+    assert!(out.status.success(), "quaid {args:?}: {}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    out
+}
+
+fn non_empty(path: &Path) {
+    let len = std::fs::metadata(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())).len();
+    assert!(len > 0, "{} is empty", path.display());
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("quaid-{name}-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    dir
+}
+
+#[test]
+fn the_quick_experiment_writes_every_artefact_and_continues_where_it_stopped() {
+    let out = tmp("experiment");
+    let out_s = out.to_str().unwrap();
+    quaid(&["experiment", "--quick", "--out", out_s]);
+    let strategies = ["yaw", "uniform", "normal", "uniform_then_normal", "curriculum", "alternating"];
+    let courses = ["line", "quasi_circle", "figure_eight"];
+    for f in ["summary.md", "results.csv", "experiment.toml", "learning_curves.svg", "learning_curves.png"] {
+        non_empty(&out.join(f));
+    }
+    for c in courses {
+        non_empty(&out.join(format!("trajectories-{c}.png")));
+        non_empty(&out.join(format!("trajectories-{c}.svg")));
+    }
+    for s in strategies {
+        let run = out.join("runs").join(s).join("seed0");
+        for f in ["summary.json", "tests.csv", "learning_curve.png", "checkpoints/best/actor.bpk"] {
+            non_empty(&run.join(f));
+        }
+        for c in courses {
+            for f in ["validation.json", "trajectory.csv", "trajectory.png", "trajectory.svg"] {
+                non_empty(&run.join("validate").join(c).join(f));
+            }
+        }
+    }
+    let summary = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    let results = std::fs::read_to_string(out.join("results.csv")).unwrap();
+    assert_eq!(results.lines().count(), 1 + strategies.len() * courses.len(), "{results}");
+    for s in strategies {
+        assert!(summary.contains(&format!("| {s} | figure_eight |")), "{summary}");
+    }
+
+    // Stopped here: one run cut off in training, one validation missing. The same command
+    // trains only that run again and validates only what is missing; the rest is kept as it was.
+    let kept = out.join("runs/yaw/seed0/summary.json");
+    let kept_before = std::fs::read(&kept).unwrap();
+    let kept_time = std::fs::metadata(&kept).unwrap().modified().unwrap();
+    let cut = out.join("runs/normal/seed0");
+    std::fs::remove_file(cut.join("summary.json")).unwrap();
+    let normal_tests = std::fs::read_to_string(cut.join("tests.csv")).unwrap();
+    std::fs::remove_file(out.join("runs/uniform/seed0/validate/line/validation.json")).unwrap();
+    let uniform_line = std::fs::read_to_string(out.join("runs/uniform/seed0/validate/line/trajectory.csv")).unwrap();
+    quaid(&["experiment", "--quick", "--out", out_s]);
+    assert_eq!(std::fs::metadata(&kept).unwrap().modified().unwrap(), kept_time, "a finished run is not trained again");
+    assert_eq!(std::fs::read(&kept).unwrap(), kept_before);
+    // Retrained and revalidated from scratch, deterministically: the same results.
+    assert_eq!(std::fs::read_to_string(cut.join("tests.csv")).unwrap(), normal_tests);
+    assert_eq!(std::fs::read_to_string(out.join("runs/uniform/seed0/validate/line/trajectory.csv")).unwrap(), uniform_line);
+    assert_eq!(std::fs::read_to_string(out.join("results.csv")).unwrap(), results);
+    std::fs::remove_dir_all(out).ok();
+}
+
+#[test]
+fn the_scripted_walker_validates_a_course_without_a_policy() {
+    let out = tmp("walker");
+    let stdout = quaid(&["validate", "--walker", "--course", "line", "--out", out.to_str().unwrap()]).stdout;
+    let stdout = String::from_utf8_lossy(&stdout);
+    assert!(stdout.contains("line: completed — 7/7 waypoints"), "{stdout}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("validation.json")).unwrap()).unwrap();
+    assert_eq!((v["completed"].as_bool(), v["interventions"].as_u64()), (Some(true), Some(0)), "{v}");
+    for f in ["trajectory.csv", "trajectory.png", "trajectory.svg"] {
+        non_empty(&out.join(f));
+    }
+    // A bad course and an impossible period are refused by name, nothing written.
+    let bad = Command::new(env!("CARGO_BIN_EXE_quaid")).args(["validate", "--walker", "--course", "nowhere", "--out", out.join("x").to_str().unwrap()]).env("RUST_BACKTRACE", "0").output().unwrap();
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("course `nowhere`"), "{}", String::from_utf8_lossy(&bad.stderr));
+    let bad = Command::new(env!("CARGO_BIN_EXE_quaid")).args(["validate", "--walker", "--course", "line", "--period-s", "0"]).env("RUST_BACKTRACE", "0").output().unwrap();
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("period_s"), "{}", String::from_utf8_lossy(&bad.stderr));
+    assert!(!out.join("x").exists());
+    std::fs::remove_dir_all(out).ok();
+}
