@@ -217,7 +217,7 @@ fn one_run(config: &ExperimentConfig, strategy: &Strategy, seed: u64, train_conf
             Some(v) => v,
             None => {
                 bar.set_message(format!("validating on {}", course.name));
-                let v = validate_policy(train_config, &dir.join("checkpoints/best"), &course, &follow_config, max_time_s, config.validation.seed)?;
+                let v = validate_policy(train_config, &dir.join("checkpoints/best"), &course, &follow_config, max_time_s, config.validation.seed, 0.0)?;
                 v.save(&vdir)?;
                 v
             }
@@ -275,19 +275,19 @@ fn course_env(config: &TrainConfig, course: &Course, seed: u64) -> Result<RobotE
 }
 
 /// The policy of `checkpoint` follows `course` (what `quaid validate --checkpoint` does).
-pub fn validate_policy(config: &TrainConfig, checkpoint: &Path, course: &Course, follow_config: &FollowConfig, max_time_s: f64, seed: u64) -> Result<Validation> {
+pub fn validate_policy(config: &TrainConfig, checkpoint: &Path, course: &Course, follow_config: &FollowConfig, max_time_s: f64, seed: u64, frame_every_s: f64) -> Result<Validation> {
     let mut env = course_env(config, course, seed)?;
     let (encoder, actor, device) = crate::eval::load_policy(config, &env, checkpoint)?;
-    follow(&mut env, &encoder, &mut crate::eval::Policy(&actor, &device), course.clone(), follow_config.clone(), max_time_s)
+    follow(&mut env, &encoder, &mut crate::eval::Policy(&actor, &device), course.clone(), follow_config.clone(), max_time_s, frame_every_s)
 }
 
 /// The scripted steering walker follows `course` (what `quaid validate --walker` does).
-pub fn validate_walker(config: &TrainConfig, course: &Course, follow_config: &FollowConfig, max_time_s: f64, seed: u64) -> Result<Validation> {
+pub fn validate_walker(config: &TrainConfig, course: &Course, follow_config: &FollowConfig, max_time_s: f64, seed: u64, frame_every_s: f64) -> Result<Validation> {
     let mut walker = SteeringWalker::new(config)?;
     let mut env = course_env(config, course, seed)?;
     let device = config.run.backend.device()?;
     let encoder = config.encoder.init(crate::Environment::obs_dim(&env), 0, &device);
-    follow(&mut env, &encoder, &mut walker, course.clone(), follow_config.clone(), max_time_s)
+    follow(&mut env, &encoder, &mut walker, course.clone(), follow_config.clone(), max_time_s, frame_every_s)
 }
 
 fn mean_sd(values: &[f64]) -> (f64, f64) {

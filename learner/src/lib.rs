@@ -15,6 +15,8 @@ pub mod heading;
 pub mod learner;
 pub mod logs;
 pub mod plot;
+#[cfg(feature = "render")]
+pub mod render;
 pub mod replay;
 pub mod report;
 pub mod train;

@@ -114,6 +114,10 @@ struct ValidateArgs {
     /// the yaw error) follows the course — a check of the robot, the link and the course.
     #[arg(long, conflicts_with = "checkpoint")]
     walker: bool,
+    /// Also render the run with wgpu: topdown.png (course, path, robot) and robot.gif (the
+    /// body in 3D, following it). Needs a graphics adapter (Mesa's software one will do).
+    #[arg(long)]
+    render: bool,
     /// The training configuration the policy was trained with (default: as `quaid eval` finds it).
     #[arg(long)]
     config: Option<PathBuf>,
@@ -299,9 +303,16 @@ fn validate(args: ValidateArgs) -> Result<()> {
         None => args.config.as_deref().map_or_else(|| Ok(TrainConfig::default()), TrainConfig::load)?,
     };
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("runs/validate-{}", course.name)));
+    #[cfg(feature = "render")]
+    let frame_every_s = if args.render { quaid_learner::render::FRAME_EVERY_S } else { 0.0 };
+    #[cfg(not(feature = "render"))]
+    let frame_every_s = {
+        anyhow::ensure!(!args.render, "--render needs quaid built with the `render` feature (cargo build -p quaid-learner --features render)");
+        0.0
+    };
     let v = match &args.checkpoint {
-        Some(checkpoint) => quaid_learner::experiment::validate_policy(&config, checkpoint, &course, &follow, args.max_time_s, args.seed)?,
-        None => quaid_learner::experiment::validate_walker(&config, &course, &follow, args.max_time_s, args.seed)?,
+        Some(checkpoint) => quaid_learner::experiment::validate_policy(&config, checkpoint, &course, &follow, args.max_time_s, args.seed, frame_every_s)?,
+        None => quaid_learner::experiment::validate_walker(&config, &course, &follow, args.max_time_s, args.seed, frame_every_s)?,
     };
     v.save(&out)?;
     println!(
@@ -318,6 +329,12 @@ fn validate(args: ValidateArgs) -> Result<()> {
         v.stopped.as_ref().map(|s| format!(" ({s})")).unwrap_or_default()
     );
     println!("written: validation.json, trajectory.csv, trajectory.svg, trajectory.png in {}", out.display());
+    #[cfg(feature = "render")]
+    if args.render {
+        // Everything above is written whether or not there is an adapter.
+        let written = quaid_learner::render::render_validation(&v, &out).context("rendering the run (everything else is written)")?;
+        println!("rendered: {}", written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
+    }
     Ok(())
 }
 

@@ -32,7 +32,7 @@ pub struct TrainOptions {
     /// Draw a progress bar (also prints one line per test round).
     pub progress: bool,
     /// Draw progress on this bar instead (one of several, e.g. in `quaid experiment`); its
-    /// prefix names the run. Test rounds are not printed.
+    /// prefix names the run. Test rounds are printed only where bars are not drawn (a log).
     pub bar: Option<ProgressBar>,
 }
 
@@ -125,7 +125,9 @@ pub fn train(config: &TrainConfig, env: &mut dyn Environment, out: &Path, option
                 );
                 // Without a terminal (output piped into a log) the bar is hidden: print the line.
                 match (&options.bar, bar.is_hidden()) {
-                    (Some(_), _) => {}
+                    // Several runs' bars (not drawn into a log): the line names its run.
+                    (Some(b), true) => eprintln!("{}{line}", b.prefix()),
+                    (Some(_), false) => {}
                     (None, true) if options.progress => eprintln!("{line}"),
                     (None, _) => bar.println(line),
                 }

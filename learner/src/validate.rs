@@ -45,12 +45,25 @@ pub struct Validation {
     pub cross_track_max_m: f64,
     #[serde(skip)]
     pub trajectory: Vec<TrajectoryRow>,
+    /// The body every `frame_every_s` (where the environment knows it), for renders.
+    #[serde(skip)]
+    pub frames: Vec<Frame>,
+}
+
+/// The robot's body at one moment of a validation run.
+#[derive(Clone, Debug)]
+pub struct Frame {
+    pub t_s: f64,
+    /// How far along the trajectory (its row count then).
+    pub row: usize,
+    pub body: Vec<quaid_robot::BodyMesh>,
 }
 
 /// Runs `agent` (a policy without exploration) on `env` along `course` for at most `max_time_s`
-/// of the robot's clock. The robot should stand at the course's start (the twin is put there by
-/// the caller); the run starts from wherever it is.
-pub fn follow(env: &mut dyn Environment, encoder: &GruEncoder, agent: &mut dyn Agent, course: Course, cfg: FollowConfig, max_time_s: f64) -> Result<Validation> {
+/// of the robot's clock, keeping the body every `frame_every_s` (0: never) where `env` knows it.
+/// The robot should stand at the course's start (the twin is put there by the caller); the run
+/// starts from wherever it is.
+pub fn follow(env: &mut dyn Environment, encoder: &GruEncoder, agent: &mut dyn Agent, course: Course, cfg: FollowConfig, max_time_s: f64, frame_every_s: f64) -> Result<Validation> {
     ensure!(max_time_s.is_finite() && max_time_s > 0.0, "the validation's time limit must be a positive number of seconds, got {max_time_s}");
     course.validate()?;
     cfg.validate()?;
@@ -65,7 +78,13 @@ pub fn follow(env: &mut dyn Environment, encoder: &GruEncoder, agent: &mut dyn A
     let mut stopped = Some(format!("time ran out after {max_time_s} s"));
     let mut interventions = 0;
     let mut t = t0;
+    let mut frames: Vec<Frame> = Vec::new();
     loop {
+        if frame_every_s > 0.0 && frames.last().is_none_or(|f| t - t0 - f.t_s >= frame_every_s - 1e-9) {
+            if let Some(body) = env.body() {
+                frames.push(Frame { t_s: t - t0, row: rows.len(), body });
+            }
+        }
         let reached_before = ctl.reached();
         let event = match ctl.step(t - t0, p) {
             Decision::Done => {
@@ -120,6 +139,7 @@ pub fn follow(env: &mut dyn Environment, encoder: &GruEncoder, agent: &mut dyn A
         course,
         follow: cfg,
         trajectory: rows,
+        frames,
     })
 }
 

@@ -91,3 +91,36 @@ fn the_scripted_walker_validates_a_course_without_a_policy() {
     assert!(!out.join("x").exists());
     std::fs::remove_dir_all(out).ok();
 }
+
+#[test]
+fn a_validation_run_is_rendered_and_without_an_adapter_everything_else_is_still_written() {
+    let out = tmp("render");
+    let stdout = quaid(&["validate", "--walker", "--course", "line", "--render", "--out", out.to_str().unwrap()]).stdout;
+    assert!(String::from_utf8_lossy(&stdout).contains("robot.gif"), "{}", String::from_utf8_lossy(&stdout));
+    for f in ["topdown.png", "robot.gif", "validation.json"] {
+        non_empty(&out.join(f));
+    }
+    // The GIF has a frame per 0.1 s of the ≈ 26 s run.
+    let gif = std::fs::read(out.join("robot.gif")).unwrap();
+    let frames = gif.windows(2).filter(|w| w == &[0x21, 0xF9]).count();
+    assert!((200..400).contains(&frames), "{frames} frames");
+    // No adapter at all (Mesa's drivers hidden): a clear error, the rest written anyway.
+    let bare = tmp("render-bare");
+    let no = Command::new(env!("CARGO_BIN_EXE_quaid"))
+        .args(["validate", "--walker", "--course", "line", "--render", "--out", bare.to_str().unwrap()])
+        .env("RUST_BACKTRACE", "0")
+        .env("VK_ICD_FILENAMES", "/nonexistent.json")
+        .env("VK_DRIVER_FILES", "/nonexistent.json")
+        .env("__EGL_VENDOR_LIBRARY_FILENAMES", "/nonexistent.json")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&no.stderr);
+    assert!(!no.status.success() && stderr.contains("no graphics adapter") && stderr.contains("mesa-vulkan-drivers"), "{stderr}");
+    for f in ["validation.json", "trajectory.csv", "trajectory.png"] {
+        non_empty(&bare.join(f));
+    }
+    assert!(!bare.join("topdown.png").exists());
+    for d in [out, bare] {
+        std::fs::remove_dir_all(d).ok();
+    }
+}

@@ -20,7 +20,7 @@ pub mod wire;
 pub use config::{JointCalibration, RobotConfig, ServoSpec, merge_toml, resolve_relative};
 pub use error::RobotError;
 pub use gait::{Gait, GaitParams, GaitPattern, LegGeometry};
-pub use link::{Inbound, Link, LinkError};
+pub use link::{BodyMesh, Inbound, Link, LinkError};
 pub use msg::{
     CommandCounts, EStop, ImuReading, Intervention, InterventionKind, LEG_NAMES, MocapPose, NUM_SERVOS, RangeReading,
     RejectCounts, RobotState, SCHEMA_VERSION, ServoCommand, Status, Telemetry, WatchdogState,

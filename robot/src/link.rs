@@ -32,9 +32,23 @@ pub enum LinkError {
     Down(String),
 }
 
+/// One link of the robot's body as a triangle mesh in the world frame (metres, z up): its
+/// collision shapes where it is now. For renders.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BodyMesh {
+    pub link: String,
+    pub vertices: Vec<[f32; 3]>,
+    pub triangles: Vec<[u32; 3]>,
+}
+
 pub trait Link {
     /// Sends a servo command to the robot.
     fn send(&mut self, cmd: &ServoCommand) -> Result<(), LinkError>;
     /// Waits at most `timeout` for the robot's next telemetry sample.
     fn next(&mut self, timeout: Duration) -> Result<Inbound, LinkError>;
+    /// Every link of the body where the link can know it (the in-process twin: simulator
+    /// truth). A real robot over MQTT cannot: None.
+    fn body(&self) -> Option<Vec<BodyMesh>> {
+        None
+    }
 }

@@ -451,4 +451,8 @@ impl quaid_robot::Link for Twin {
         let out = self.advance();
         Ok(quaid_robot::Inbound { telemetry: out.telemetry, mocap: out.mocap, events: out.interventions })
     }
+
+    fn body(&self) -> Option<Vec<quaid_robot::BodyMesh>> {
+        Some(self.world.body_meshes())
+    }
 }

@@ -284,6 +284,33 @@ impl World {
         self.links.iter().map(|(name, h)| (name.clone(), *self.physics.bodies[*h].position())).collect()
     }
 
+    /// Every link's collision shapes as triangle meshes where they are now (world frame).
+    pub fn body_meshes(&self) -> Vec<quaid_robot::BodyMesh> {
+        self.links
+            .iter()
+            .map(|(name, h)| {
+                let body = &self.physics.bodies[*h];
+                let (mut vertices, mut triangles) = (Vec::new(), Vec::new());
+                for &c in body.colliders() {
+                    let collider = &self.physics.colliders[c];
+                    let pose = *body.position() * *collider.position_wrt_parent().unwrap_or(&Pose::IDENTITY);
+                    let (v, t) = match collider.shape().as_typed_shape() {
+                        TypedShape::Cuboid(s) => s.to_trimesh(),
+                        TypedShape::Capsule(s) => s.to_trimesh(12, 6),
+                        TypedShape::Ball(s) => s.to_trimesh(12, 6),
+                        TypedShape::Cylinder(s) => s.to_trimesh(12),
+                        // Anything else: its bounding box.
+                        _ => Cuboid::new(collider.shape().compute_local_aabb().half_extents()).to_trimesh(),
+                    };
+                    let base = vertices.len() as u32;
+                    vertices.extend(v.into_iter().map(|p| pose.transform_point(p).to_array()));
+                    triangles.extend(t.into_iter().map(|[a, b, c]| [a + base, b + base, c + base]));
+                }
+                quaid_robot::BodyMesh { link: name.clone(), vertices, triangles }
+            })
+            .collect()
+    }
+
     /// The pairs of the robot's own links in contact now (always empty without `self_collisions`),
     /// with their deepest contact point's distance (negative: penetrating), metres.
     pub fn touching_links(&self) -> Vec<(&str, &str, f32)> {

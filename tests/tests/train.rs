@@ -416,7 +416,7 @@ fn a_shipped_policy_follows_the_line_and_the_quasi_circle() {
         let mut env = RobotEnv::new(link, &config, &quaid_learner::twin::robot_config(&config).unwrap(), Duration::from_secs(2)).unwrap();
         let (encoder, actor, device) = quaid_learner::eval::load_policy(&config, &env, &dir).unwrap();
         let follow = FollowConfig { period_s, ..Default::default() };
-        let v = quaid_learner::validate::follow(&mut env, &encoder, &mut quaid_learner::eval::Policy(&actor, &device), course.clone(), follow, 60.0).unwrap();
+        let v = quaid_learner::validate::follow(&mut env, &encoder, &mut quaid_learner::eval::Policy(&actor, &device), course.clone(), follow, 60.0, 0.0).unwrap();
         assert!(v.completed, "{name}: {v:?}");
         assert_eq!((v.waypoints_reached, v.interventions), (course.waypoints.len() - 1, 0), "{name}");
         assert!(v.cross_track_max_m <= max_xt, "{name}: {} m off the course", v.cross_track_max_m);
@@ -454,7 +454,7 @@ fn a_scripted_steering_walker_follows_every_course() {
         let device = config.run.backend.device().unwrap();
         let encoder = config.encoder.init(quaid_learner::Environment::obs_dim(&env), 0, &device);
         let mut walker = quaid_learner::validate::SteeringWalker::new(&config).unwrap();
-        let v = quaid_learner::validate::follow(&mut env, &encoder, &mut walker, course.clone(), FollowConfig::default(), 180.0).unwrap();
+        let v = quaid_learner::validate::follow(&mut env, &encoder, &mut walker, course.clone(), FollowConfig::default(), 180.0, 0.0).unwrap();
         assert!(v.completed, "{name}: {:?}", v.stopped);
         assert_eq!((v.waypoints_reached, v.interventions), (course.waypoints.len() - 1, 0), "{name}");
         assert!(v.cross_track_max_m <= 0.15, "{name}: {} m off the course", v.cross_track_max_m);

@@ -84,6 +84,10 @@ pub trait Environment {
     fn pose_now(&self) -> Option<([f64; 2], f64, f64)> {
         None
     }
+    /// The robot's body as meshes where the link knows it (the in-process twin), for renders.
+    fn body(&self) -> Option<Vec<quaid_robot::BodyMesh>> {
+        None
+    }
 }
 
 /// The quadruped over a link (in-process twin, twin over MQTT, or hardware).
@@ -245,6 +249,10 @@ impl Environment for RobotEnv {
 
     fn pose_now(&self) -> Option<([f64; 2], f64, f64)> {
         self.last.map(|s| (s.xy, s.yaw, s.t_us as f64 / 1e6))
+    }
+
+    fn body(&self) -> Option<Vec<quaid_robot::BodyMesh>> {
+        self.link.body()
     }
 
     fn metrics(&self) -> &'static [(&'static str, Agg)] {
