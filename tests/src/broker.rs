@@ -96,7 +96,7 @@ impl Broker {
         }
         let conf = dir.join("mosquitto.conf");
         let mut text = format!(
-            "listener {port} 127.0.0.1\nset_tcp_nodelay true\nallow_anonymous false\npassword_file {}\nacl_file {}\npersistence false\nlog_dest file {}\n",
+            "listener {port} 127.0.0.1\nset_tcp_nodelay true\nmax_packet_size 2097152\nallow_anonymous false\npassword_file {}\nacl_file {}\npersistence false\nlog_dest file {}\n",
             pw.display(),
             acl.display(),
             dir.join("mosquitto.log").display()

@@ -86,6 +86,10 @@ pub struct Observer {
     topics: Topics,
     pub status: Option<Status>,
     pub telemetry: Vec<(Instant, Telemetry)>,
+    /// Statuses seen with the robot offline (its last will, or its clean exit).
+    pub offline_seen: usize,
+    /// Telemetry payloads that did not decode (someone else's garbage on the topic).
+    pub bad_telemetry: usize,
 }
 
 impl Observer {
@@ -93,7 +97,7 @@ impl Observer {
         let topics = Topics::new(robot);
         let subs = [(topics.status.as_str(), QoS::AtLeastOnce), (topics.telemetry.as_str(), QoS::AtMostOnce)];
         let endpoint = Endpoint::connect(config, &format!("{client_id}-{robot}"), &subs, None).expect("observer connects");
-        Self { endpoint, topics, status: None, telemetry: Vec::new() }
+        Self { endpoint, topics, status: None, telemetry: Vec::new(), offline_seen: 0, bad_telemetry: 0 }
     }
 
     /// Reads until a status satisfies `until` (panics with the last one seen after `timeout`).
@@ -113,9 +117,14 @@ impl Observer {
     pub fn read(&mut self, timeout: Duration) {
         if let Some(m) = self.endpoint.recv_timeout(timeout) {
             if m.topic == self.topics.status {
-                self.status = Some(Status::decode(&m.payload).expect("the robot's status decodes"));
+                let status = Status::decode(&m.payload).expect("the robot's status decodes");
+                self.offline_seen += usize::from(status.state == quaid_robot::RobotState::Offline);
+                self.status = Some(status);
             } else if m.topic == self.topics.telemetry {
-                self.telemetry.push((Instant::now(), Telemetry::decode(&m.payload).expect("telemetry decodes")));
+                match Telemetry::decode(&m.payload) {
+                    Ok(t) => self.telemetry.push((Instant::now(), t)),
+                    Err(_) => self.bad_telemetry += 1,
+                }
             }
         }
     }

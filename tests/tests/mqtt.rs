@@ -438,3 +438,44 @@ fn the_trainer_drops_and_counts_telemetry_and_mocap_that_do_not_advance() {
     let stats = trainer.stats();
     assert_eq!((stats.stale_telemetry, stats.stale_mocap), (2, 1));
 }
+
+/// Payloads far over the protocol's 1 KiB but within the 2 MiB packet limit, on every topic
+/// each side subscribes to (an e-stop among them, QoS 1): refused and counted as `too_large`,
+/// applied nowhere, and no connection drops — the robot never goes offline, the trainer keeps
+/// its one connection. A packet over the broker's limit never reaches anyone.
+#[test]
+fn oversized_payloads_are_refused_and_counted_and_nobody_is_disconnected() {
+    let broker = Broker::start();
+    let device = DeviceThread::start(&broker, "big-0", twin_config(""), Clock::Lockstep);
+    let topics = Topics::new("big-0");
+    let mut observer = Observer::connect(&broker.config("observer"), "big-0", "test-big");
+    let mut trainer = MqttLink::connect(&broker.config("trainer"), "big-0").unwrap();
+    let mut as_trainer = Endpoint::connect(&broker.config("trainer"), "test-big-trainer", &[], None).unwrap();
+    let mut as_robot = Endpoint::connect(&broker.config("robot"), "test-big-robot", &[], None).unwrap();
+    let sizes = [65 * 1024, 1024 * 1024];
+    for &n in &sizes {
+        as_trainer.publish(&topics.cmd, QoS::AtMostOnce, false, vec![b'{'; n]).unwrap();
+        as_trainer.publish(&topics.estop, QoS::AtLeastOnce, false, vec![b' '; n]).unwrap();
+        as_robot.publish(&topics.telemetry, QoS::AtMostOnce, false, vec![b'x'; n]).unwrap();
+    }
+    // Over the broker's max_packet_size: Mosquitto drops that publisher, nobody else sees it.
+    let mut over = Endpoint::connect(&broker.config("trainer"), "test-big-over", &[], None).unwrap();
+    let _ = over.publish(&topics.estop, QoS::AtLeastOnce, false, vec![b' '; 3 * 1024 * 1024]);
+    let status = observer.status_until(WAIT, |s| s.rejected.too_large == 2 * sizes.len() as u64);
+    assert_eq!((status.rejected.total(), status.commands.applied, status.state), (4, 0, RobotState::Online), "{status:?}");
+    // The trainer's side: its telemetry stream had two oversized payloads, counted, and the
+    // link still works on its first connection.
+    trainer.send(&command(1, Instant::now(), [0.0; 8])).unwrap();
+    let _ = trainer.wait_ack(1, WAIT).expect("the robot still applies commands");
+    let stats = trainer.stats();
+    assert_eq!((stats.rejected.too_large, stats.endpoint.connects), (2, 1), "{stats:?}");
+    // Whatever came in meanwhile is read: the robot never went offline (its last will).
+    let until = Instant::now() + Duration::from_millis(500);
+    while Instant::now() < until {
+        observer.read(Duration::from_millis(20));
+    }
+    assert_eq!(observer.offline_seen, 0, "the robot dropped off the broker");
+    assert_eq!(observer.bad_telemetry, 2);
+    let report = device.stop();
+    assert_eq!(report.status.rejected.too_large, 4, "{:?}", report.status.rejected);
+}

@@ -13,12 +13,8 @@ use rumqttc::{
     TlsConfiguration, Transport,
 };
 
-use super::{BrokerConfig, KEEP_ALIVE, QoS, TlsFiles, describe_address, parse_url};
+use super::{BrokerConfig, KEEP_ALIVE, MAX_PACKET_BYTES, QoS, TlsFiles, describe_address, parse_url};
 use crate::LinkError;
-
-/// Largest incoming MQTT packet accepted from the broker. Bigger than the protocol's 1 KiB limit
-/// so that an oversized payload reaches the codec and is counted as `too_large`.
-const MAX_INCOMING_PACKET: usize = 64 * 1024;
 
 /// One message from the broker.
 #[derive(Clone, Debug)]
@@ -93,7 +89,7 @@ impl Endpoint {
         options
             .set_clean_session(false)
             .set_keep_alive(KEEP_ALIVE)
-            .set_max_packet_size(MAX_INCOMING_PACKET, MAX_INCOMING_PACKET)
+            .set_max_packet_size(MAX_PACKET_BYTES, MAX_PACKET_BYTES)
             .set_request_channel_capacity(config.queue.max(1))
             .set_inflight(100);
         if let Some(user) = &config.username {

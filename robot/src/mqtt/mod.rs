@@ -33,6 +33,14 @@ pub use link::{LinkStats, MqttLink};
 /// Keep-alive of every quaid client (PROTOCOL.md): a dead peer is noticed within 1.5 × this.
 pub const KEEP_ALIVE: Duration = Duration::from_secs(5);
 
+/// The largest MQTT packet either side accepts from the broker, bytes (2 MiB). Anything up to it
+/// reaches the codec, which refuses a payload over the protocol's 1 KiB
+/// (`wire::MAX_PAYLOAD_BYTES`) and counts it as `too_large`; the connection stays up. A bigger
+/// packet would make rumqttc drop the connection (and a QoS 1 one would come back on every
+/// reconnection), so the broker must refuse it first: Mosquitto's `max_packet_size 2097152`
+/// (robot/PROTOCOL.md, "Broker").
+pub const MAX_PACKET_BYTES: usize = 2 * 1024 * 1024;
+
 /// Where the broker is and how to log in.
 #[derive(Clone, Debug)]
 pub struct BrokerConfig {
