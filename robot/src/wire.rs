@@ -9,6 +9,11 @@ use crate::{EStop, Intervention, MocapPose, RejectCounts, SCHEMA_VERSION, ServoC
 /// Largest payload any quaid message may have, bytes (the ESP32 firmware's receive buffer).
 pub const MAX_PAYLOAD_BYTES: usize = 1024;
 
+/// Largest `seq` and `t_us` a message may carry: 2^53 − 1, the integers every JSON parser holds
+/// exactly. A bigger counter is refused (`out_of_range`), so that one corrupt or hostile message
+/// cannot push the receiver's "last seen" past every later one.
+pub const MAX_COUNTER: u64 = (1 << 53) - 1;
+
 /// Why a payload was refused. Each kind is counted and logged once by the receiver.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -54,9 +59,18 @@ struct Out<'a, T> {
     msg: &'a T,
 }
 
+/// The fields every message has, read before its own type.
 #[derive(Deserialize)]
-struct VersionOnly {
+struct Header {
     v: Option<serde_json::Value>,
+    seq: Option<serde_json::Value>,
+    t_us: Option<serde_json::Value>,
+}
+
+/// Whether the payload's first key is `"v"` (whitespace allowed around the tokens).
+fn version_first(payload: &[u8]) -> bool {
+    let mut rest = payload.iter().copied().filter(|b| !b.is_ascii_whitespace());
+    rest.next() == Some(b'{') && rest.next() == Some(b'"') && rest.next() == Some(b'v') && rest.next() == Some(b'"') && rest.next() == Some(b':')
 }
 
 /// A message that travels over the link.
@@ -74,12 +88,23 @@ pub trait WireMessage: Serialize + DeserializeOwned {
         if payload.len() > MAX_PAYLOAD_BYTES {
             return Err(reject(RejectKind::TooLarge, format!("{} bytes, limit {MAX_PAYLOAD_BYTES}", payload.len())));
         }
-        let version: VersionOnly =
-            serde_json::from_slice(payload).map_err(|e| reject(RejectKind::Malformed, e.to_string()))?;
-        match version.v {
+        // serde_json skips an unknown field's string without checking its UTF-8: check it all.
+        std::str::from_utf8(payload).map_err(|e| reject(RejectKind::Malformed, format!("not UTF-8: {e}")))?;
+        let header: Header = serde_json::from_slice(payload).map_err(|e| reject(RejectKind::Malformed, e.to_string()))?;
+        match header.v {
             Some(serde_json::Value::Number(n)) if n.as_u64() == Some(u64::from(SCHEMA_VERSION)) => {}
             other => {
                 return Err(reject(RejectKind::WrongVersion, format!("schema version {other:?}, this build speaks {SCHEMA_VERSION}")));
+            }
+        }
+        if !version_first(payload) {
+            return Err(reject(RejectKind::Malformed, "`v` must be the first field"));
+        }
+        for (name, value) in [("seq", &header.seq), ("t_us", &header.t_us)] {
+            if let Some(serde_json::Value::Number(n)) = value
+                && n.as_u64().is_some_and(|n| n > MAX_COUNTER)
+            {
+                return Err(reject(RejectKind::OutOfRange, format!("{name} {n} is over {MAX_COUNTER}")));
             }
         }
         let msg: Self = serde_json::from_slice(payload).map_err(|e| {
@@ -178,8 +203,16 @@ mod tests {
 
     #[test]
     fn each_bad_payload_is_refused_with_its_kind() {
-        let cases: [(&[u8], RejectKind); 9] = [
+        let cases: [(&[u8], RejectKind); 16] = [
             (b"{not json", RejectKind::Malformed),
+            (b"", RejectKind::Malformed),
+            (b"\x00\xff\x13\x37 binary", RejectKind::Malformed),
+            // Invalid UTF-8 inside a field nobody reads.
+            (b"{\"v\":1,\"seq\":1,\"t_us\":0,\"targets\":[0,0,0,0,0,0,0,0],\"x\":\"\xc3\x28\"}", RejectKind::Malformed),
+            (br#"{"seq":1,"v":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::Malformed),
+            (br#"{"v":1,"seq":18446744073709551615,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::OutOfRange),
+            (br#"{"v":1,"seq":9007199254740992,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::OutOfRange),
+            (br#"{"v":1,"seq":1,"t_us":18446744073709551615,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::OutOfRange),
             (br#"{"v":2,"seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::WrongVersion),
             (br#"{"seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::WrongVersion),
             (br#"{"v":"1","seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::WrongVersion),
@@ -195,6 +228,8 @@ mod tests {
         }
         let big = vec![b' '; MAX_PAYLOAD_BYTES + 1];
         assert_eq!(ServoCommand::decode(&big).unwrap_err().kind, RejectKind::TooLarge);
+        // The largest counter is fine, and so is whitespace before `v`.
+        assert!(ServoCommand::decode(br#" { "v" : 1,"seq":9007199254740991,"t_us":9007199254740991,"targets":[0,0,0,0,0,0,0,0]}"#).is_ok());
     }
 
     #[test]

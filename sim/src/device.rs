@@ -28,6 +28,10 @@ pub enum Clock {
     Realtime,
 }
 
+/// The most a command's `seq` may run ahead of the last applied one (≈ 14 h of commands at
+/// 20 Hz; robot/PROTOCOL.md, "Robot-side safety").
+pub const MAX_SEQ_JUMP: u64 = 1 << 20;
+
 /// What the device has done, returned when it stops (with the twin, for tests and reports).
 pub struct DeviceReport {
     pub status: Status,
@@ -192,7 +196,9 @@ impl Device {
             self.last_seq = 0;
             self.min_delay_us = None;
         }
-        if cmd.seq <= self.last_seq {
+        // Behind the last applied one, or implausibly far ahead of it (a corrupt counter must not
+        // push `last_seq` past every later command): not applied.
+        if cmd.seq <= self.last_seq || (self.last_seq > 0 && cmd.seq - self.last_seq > MAX_SEQ_JUMP) {
             self.status.commands.out_of_order += 1;
             return;
         }

@@ -148,11 +148,15 @@ fn stale_and_repeated_commands_are_never_applied() {
     trainer.send(&old).unwrap();
     // A fresh t_us but a repeated seq (a duplicate): dropped.
     trainer.send(&command(5, epoch, [-0.9; 8])).unwrap();
+    // A counter far ahead (a corrupt seq) is not applied either, and does not lock out the next.
+    let far = 5 + quaid_sim::device::MAX_SEQ_JUMP + 1;
+    trainer.send(&command(far, epoch, [-0.9; 8])).unwrap();
     trainer.send(&command(7, epoch, [0.2; 8])).unwrap();
     read_until(&mut trainer, 7);
     assert!(!acked.contains(&6), "the stale command was applied: {acked:?}");
+    assert!(!acked.contains(&far), "the far-ahead command was applied: {acked:?}");
     assert_eq!(acked.last(), Some(&7));
-    let status = trainer.wait_status(WAIT, |s| s.commands.stale == 1 && s.commands.out_of_order == 1).unwrap();
+    let status = trainer.wait_status(WAIT, |s| s.commands.stale == 1 && s.commands.out_of_order == 2).unwrap();
     assert_eq!(status.commands.applied, 6);
     let report = device.stop();
     assert_eq!(report.twin.stats().commands_applied, 6);
@@ -171,6 +175,11 @@ fn bad_payloads() -> Vec<(Vec<u8>, RejectKind)> {
         (cmd("0,0,0,1e39,0,0,0,0"), RejectKind::NonFinite),
         (cmd("0,0,0,1.5,0,0,0,0"), RejectKind::OutOfRange),
         (vec![b' '; MAX_PAYLOAD_BYTES + 1], RejectKind::TooLarge),
+        (Vec::new(), RejectKind::Malformed),
+        (vec![0xff, 0x00, 0x13, 0x37, 0x80], RejectKind::Malformed),
+        (b"{\"v\":1,\"seq\":99,\"t_us\":0,\"targets\":[0,0,0,0,0,0,0,0],\"note\":\"\xc3\x28\"}".to_vec(), RejectKind::Malformed),
+        (br#"{"seq":99,"v":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#.to_vec(), RejectKind::Malformed),
+        (br#"{"v":1,"seq":18446744073709551615,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#.to_vec(), RejectKind::OutOfRange),
     ]
 }
 
