@@ -17,4 +17,7 @@ pub enum LearnerError {
     /// A frame or value from the robot or mocap was not finite (counted, never used).
     #[error("not finite: {0}")]
     NonFinite(String),
+    /// The run was asked to stop (Ctrl-C, SIGTERM): it stopped cleanly and saved what it had.
+    #[error("stopped on request (Ctrl-C or SIGTERM)")]
+    Stopped,
 }

@@ -11,7 +11,8 @@
 use std::collections::VecDeque;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
 
 use anyhow::{Context, Result, bail, ensure};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
@@ -134,8 +135,9 @@ pub struct RunResult {
     pub validations: Vec<Validation>,
 }
 
-/// Runs (or continues) the experiment into `out`; returns every run's result.
-pub fn run(config: &ExperimentConfig, base_dir: &Path, out: &Path, quick: bool) -> Result<Vec<RunResult>> {
+/// Runs (or continues) the experiment into `out`; returns every run's result. Setting `stop`
+/// stops the runs in flight cleanly and starts no more (run the same command to continue).
+pub fn run(config: &ExperimentConfig, base_dir: &Path, out: &Path, quick: bool, stop: Option<Arc<AtomicBool>>) -> Result<Vec<RunResult>> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     std::fs::write(out.join("experiment.toml"), toml::to_string(config)?).context("saving the experiment file")?;
     let seeds = if quick { &config.quick.seeds } else { &config.seeds };
@@ -158,11 +160,14 @@ pub fn run(config: &ExperimentConfig, base_dir: &Path, out: &Path, quick: bool) 
         for _ in 0..config.jobs.min(total) {
             scope.spawn(|| {
                 loop {
+                    if stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed)) {
+                        break;
+                    }
                     let Some((strategy, seed, train_config)) = queue.lock().expect("queue").pop_front() else { break };
                     let dir = out.join("runs").join(&strategy.name).join(format!("seed{seed}"));
                     let bar = bars.insert_before(&overall, ProgressBar::new(0));
                     bar.set_prefix(format!("{}/seed{seed} ", strategy.name));
-                    let result = one_run(config, &strategy, seed, &train_config, &dir, max_time_s, &bar);
+                    let result = one_run(config, &strategy, seed, &train_config, &dir, max_time_s, &bar, stop.clone());
                     bar.finish_and_clear();
                     bars.remove(&bar);
                     match result {
@@ -187,6 +192,9 @@ pub fn run(config: &ExperimentConfig, base_dir: &Path, out: &Path, quick: bool) 
     results.sort_by_key(order);
     report(config, out, &results, quick)?;
     let failures = failures.into_inner().expect("failures");
+    if stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed)) {
+        bail!("stopped on request after {} of {total} runs: run the same command again to continue (the report holds what is done)", results.len());
+    }
     if !failures.is_empty() {
         bail!("{} of {total} runs failed (the report holds the others; run the same command again to retry them):\n  {}", failures.len(), failures.join("\n  "));
     }
@@ -195,7 +203,8 @@ pub fn run(config: &ExperimentConfig, base_dir: &Path, out: &Path, quick: bool) 
 
 /// Trains one run unless it already finished, then validates its best policy on every course
 /// not yet validated.
-fn one_run(config: &ExperimentConfig, strategy: &Strategy, seed: u64, train_config: &TrainConfig, dir: &Path, max_time_s: f64, bar: &ProgressBar) -> Result<RunResult> {
+#[allow(clippy::too_many_arguments)]
+fn one_run(config: &ExperimentConfig, strategy: &Strategy, seed: u64, train_config: &TrainConfig, dir: &Path, max_time_s: f64, bar: &ProgressBar, stop: Option<Arc<AtomicBool>>) -> Result<RunResult> {
     let total = train_config.total_steps();
     if !finished(dir, total) {
         if dir.exists() {
@@ -204,7 +213,7 @@ fn one_run(config: &ExperimentConfig, strategy: &Strategy, seed: u64, train_conf
         }
         let link = open_link(train_config, twin_config(train_config)?).context("opening the link to the twin")?;
         let mut env = RobotEnv::new(link, train_config, &robot_config(train_config)?, train_config.link.telemetry_timeout())?;
-        train(train_config, &mut env, dir, &TrainOptions { bar: Some(bar.clone()), ..Default::default() })?;
+        train(train_config, &mut env, dir, &TrainOptions { bar: Some(bar.clone()), stop, ..Default::default() })?;
     }
     let curve = crate::logs::read_tests(&dir.join("tests.csv"))?;
     let best = curve.iter().max_by(|a, b| a.mean_return.total_cmp(&b.mean_return)).cloned().with_context(|| format!("{} has no test round", dir.display()))?;

@@ -236,7 +236,7 @@ fn experiment(path: &std::path::Path, quick: bool, out: Option<PathBuf>) -> Resu
     let out = out.unwrap_or_else(|| PathBuf::from(format!("runs/experiment-{}{}", config.name, if quick { "-quick" } else { "" })));
     let seeds = if quick { config.quick.seeds.len() } else { config.seeds.len() };
     eprintln!("experiment `{}`{}: {} strategies × {} seeds, {} at a time, into {}", config.name, if quick { " (quick)" } else { "" }, config.strategies.len(), seeds, config.jobs, out.display());
-    let results = quaid_learner::experiment::run(&config, &base_dir, &out, quick)?;
+    let results = quaid_learner::experiment::run(&config, &base_dir, &out, quick, Some(stop_on_signals()?))?;
     println!("{} runs trained and validated; the report: {}", results.len(), out.join("summary.md").display());
     Ok(())
 }
@@ -397,7 +397,8 @@ fn train(args: TrainArgs) -> Result<()> {
         LinkKind::Mqtt => format!("robot `{}` via {}", config.link.robot, config.link.broker),
     };
     eprintln!("training {steps} steps on {on} ({:?} schedule, {:?} heading resets) into {}", config.run.schedule, config.heading.strategy, out.display());
-    let summary = quaid_learner::train(&config, &mut env, &out, &TrainOptions { steps: args.steps, progress: !args.quiet, ..Default::default() })?;
+    let stop = stop_on_signals()?;
+    let summary = quaid_learner::train(&config, &mut env, &out, &TrainOptions { steps: args.steps, progress: !args.quiet, stop: Some(stop), ..Default::default() })?;
     println!(
         "{}, {}, {} in {:.0} s ({:.0} steps/s)",
         count(summary.steps, "step"),
@@ -439,10 +440,24 @@ fn twin(args: TwinArgs) -> Result<()> {
     };
     let twin = Twin::from_config(config).context("building the twin")?;
     eprintln!("quaid twin: robot `{}` on {} ({:?} clock); stop with Ctrl-C", link.robot, link.broker, clock);
-    // Runs until the process is stopped; the broker then publishes the last will (offline).
-    let stop = std::sync::atomic::AtomicBool::new(false);
+    // Runs until Ctrl-C or SIGTERM: it then publishes its offline status itself and
+    // disconnects (a crash leaves that to the broker's last will).
+    let stop = stop_on_signals()?;
     device::run(twin, &broker, &link.robot, clock, &stop)?;
+    eprintln!("quaid twin: stopped, offline status published");
     Ok(())
+}
+
+/// A flag that Ctrl-C or SIGTERM sets, for a clean stop at the next step; a second Ctrl-C or
+/// SIGTERM ends the process at once.
+fn stop_on_signals() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for signal in [SIGINT, SIGTERM] {
+        signal_hook::flag::register_conditional_shutdown(signal, 130, flag.clone()).context("installing a signal handler")?;
+        signal_hook::flag::register(signal, flag.clone()).context("installing a signal handler")?;
+    }
+    Ok(flag)
 }
 
 fn sim(args: SimArgs) -> Result<()> {

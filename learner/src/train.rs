@@ -34,6 +34,10 @@ pub struct TrainOptions {
     /// Draw progress on this bar instead (one of several, e.g. in `quaid experiment`); its
     /// prefix names the run. Test rounds are printed only where bars are not drawn (a log).
     pub bar: Option<ProgressBar>,
+    /// Set (by a signal handler) to stop at the next step: the run ends as after a link
+    /// failure — networks saved in `checkpoints/interrupted/`, `summary.json` written — with
+    /// [`crate::LearnerError::Stopped`].
+    pub stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -92,7 +96,7 @@ pub fn train(config: &TrainConfig, env: &mut dyn Environment, out: &Path, option
         while step < total {
             let start_step = step;
             let limit = config.run.episode_steps.min((total - step) as usize);
-            let mut agent = Explorer { learner: &mut learner, step: &mut step, rng: &mut rng, noise, act_dim, config };
+            let mut agent = Explorer { learner: &mut learner, step: &mut step, rng: &mut rng, noise, act_dim, config, stop: options.stop.as_deref() };
             let record = run_episode(env, &encoder, EpisodeKind::Train { steps: start_step }, limit, episode, start_step, &mut agent)?;
             write_episode(&mut episodes_csv, &record)?;
             if let Some(i) = intervention_col {
@@ -168,6 +172,7 @@ struct Explorer<'a> {
     noise: Normal<f64>,
     act_dim: usize,
     config: &'a TrainConfig,
+    stop: Option<&'a std::sync::atomic::AtomicBool>,
 }
 
 impl Agent for Explorer<'_> {
@@ -181,6 +186,9 @@ impl Agent for Explorer<'_> {
     }
 
     fn learn(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool) -> Result<()> {
+        if self.stop.is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed)) {
+            return Err(crate::LearnerError::Stopped.into());
+        }
         *self.step += 1;
         self.learner.observe(s, a, r, s2, done, *self.step)
     }

@@ -145,3 +145,71 @@ fn killing_the_training_process_trips_the_twins_watchdog_and_nothing_late_is_app
     eprintln!("watchdog tripped {latency:?} after the trainer was killed; {} commands applied", tripped.commands.applied);
     std::fs::remove_dir_all(dir).ok();
 }
+
+fn signal(child: &Child, name: &str) {
+    assert!(Command::new("kill").args([&format!("-{name}"), &child.id().to_string()]).status().unwrap().success());
+}
+
+/// Waits at most `timeout` for `child` to exit.
+fn exit_within(child: &mut Child, timeout: Duration) -> std::process::ExitStatus {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        assert!(Instant::now() < deadline, "still running {timeout:?} after the signal");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn sigterm_stops_the_twin_binary_cleanly_with_its_own_offline_status() {
+    let broker = Broker::start();
+    let mut child = spawn_twin(&broker, "term-0");
+    let mut observer = Observer::connect(&broker.config("observer"), "term-0", "test-term");
+    observer.status_until(WAIT, |s| s.state == RobotState::Online);
+    signal(&child, "TERM");
+    let status = exit_within(&mut child, WAIT);
+    assert!(status.success(), "{status:?}");
+    let offline = observer.status_until(WAIT, |s| s.state == RobotState::Offline);
+    assert!(offline.seq > 0, "the twin's own offline status, not the broker's last will: {offline:?}");
+}
+
+#[test]
+fn ctrl_c_stops_training_cleanly_keeping_the_networks_the_summary_and_whole_log_lines() {
+    let out = std::env::temp_dir().join(format!("quaid-sigint-{}", std::process::id()));
+    std::fs::remove_dir_all(&out).ok();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_quaid"))
+        .args(["train", "--steps", "200000", "--quiet", "--out", out.to_str().unwrap()])
+        .env("RUST_BACKTRACE", "0")
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Into the warm-up's episodes (each ends with a line in episodes.csv).
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while std::fs::read_to_string(out.join("episodes.csv")).map_or(0, |t| t.lines().count()) < 4 {
+        assert!(Instant::now() < deadline, "no episodes after 60 s");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    signal(&child, "INT");
+    let status = exit_within(&mut child, Duration::from_secs(10));
+    let mut stderr = String::new();
+    child.stderr.take().unwrap().read_to_string(&mut stderr).unwrap();
+    assert!(!status.success() && stderr.contains("stopped on request") && stderr.contains("checkpoints/interrupted"), "{status:?}: {stderr}");
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert!(summary["error"].as_str().unwrap().contains("stopped on request"), "{summary}");
+    let steps = summary["steps"].as_u64().unwrap();
+    assert!(steps > 0 && steps < 200_000, "{summary}");
+    for f in ["actor.bpk", "critic.bpk", "encoder.bpk", "meta.json"] {
+        assert!(out.join("checkpoints/interrupted").join(f).is_file(), "{f}");
+    }
+    // Every log line is whole: as many fields as the header.
+    for file in ["episodes.csv", "updates.csv"] {
+        let text = std::fs::read_to_string(out.join(file)).unwrap();
+        assert!(text.ends_with('\n') || text.is_empty(), "{file} ends mid-line");
+        let mut lines = text.lines();
+        let fields = lines.next().unwrap().split(',').count();
+        assert!(lines.all(|l| l.split(',').count() == fields), "{file} has a cut-off line");
+    }
+    std::fs::remove_dir_all(out).ok();
+}
