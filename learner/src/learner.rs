@@ -76,7 +76,8 @@ pub struct LearnerService {
     tx: SyncSender<ToLearner>,
     board: Board,
     device: Device,
-    handle: Option<JoinHandle<Result<u64>>>,
+    /// Joins to (updates made, transitions stored).
+    handle: Option<JoinHandle<Result<(u64, u64)>>>,
 }
 
 /// Sends transitions to a [`LearnerService`]; clone one for each robot loop.
@@ -135,7 +136,12 @@ impl LearnerService {
     }
 
     /// Stops the service after what was sent before; returns how many updates it made.
-    pub fn finish(mut self) -> Result<u64> {
+    pub fn finish(self) -> Result<u64> {
+        Ok(self.finish_counts()?.0)
+    }
+
+    /// Stops the service; returns (updates made, transitions in the replay buffer).
+    pub(crate) fn finish_counts(mut self) -> Result<(u64, u64)> {
         let _ = self.tx.send(ToLearner::Stop);
         self.handle.take().expect("joined once").join().map_err(|_| anyhow!("the learner thread panicked"))?
     }
@@ -208,19 +214,16 @@ impl Learner {
         }
     }
 
-    /// Stops the learner; returns how many updates it made.
-    pub(crate) fn finish(self) -> Result<u64> {
+    /// Stops the learner; returns (updates made, transitions in the replay buffer).
+    pub(crate) fn finish(self) -> Result<(u64, u64)> {
         match self {
-            Learner::Sync(mut l) => {
-                l.log.flush()?;
-                Ok(l.td3.updates())
-            }
-            Learner::Concurrent { service, .. } => service.finish(),
+            Learner::Sync(l) => finish_thread(l),
+            Learner::Concurrent { service, .. } => service.finish_counts(),
         }
     }
 }
 
-fn learner_thread(mut l: SyncLearner, rx: Receiver<ToLearner>, board: Board) -> Result<u64> {
+fn learner_thread(mut l: SyncLearner, rx: Receiver<ToLearner>, board: Board) -> Result<(u64, u64)> {
     let batch = l.config.td3.batch_size;
     let warmup = l.config.run.warmup_steps as u64;
     let (mut received, mut version) = (0u64, 0u64);
@@ -277,9 +280,9 @@ fn learner_thread(mut l: SyncLearner, rx: Receiver<ToLearner>, board: Board) -> 
     }
 }
 
-fn finish_thread(mut l: SyncLearner) -> Result<u64> {
+fn finish_thread(mut l: SyncLearner) -> Result<(u64, u64)> {
     l.log.flush()?;
-    Ok(l.td3.updates())
+    Ok((l.td3.updates(), l.replay.len() as u64))
 }
 
 /// The learner thread writes network files only; the real encoder is saved by the control thread.

@@ -10,7 +10,7 @@ use crate::episode::{EpisodeRecord, TestRound};
 use crate::plot::{Line, Panel};
 
 /// The learning-curve panels of one or more runs (one line each, labelled): mean test return and
-/// each test metric (reward terms `r_*` left out) against training steps.
+/// each test metric (reward terms `r_*` and link outages left out) against training steps.
 pub fn curve_panels(runs: &[(String, Vec<TestRound>)]) -> Vec<Panel> {
     let names: Vec<String> = runs.iter().find_map(|(_, r)| r.first()).map(|r| r.metrics.iter().map(|(n, _)| n.clone()).collect()).unwrap_or_default();
     let panel = |title: &str, value: &dyn Fn(&TestRound) -> f64| Panel {
@@ -18,7 +18,7 @@ pub fn curve_panels(runs: &[(String, Vec<TestRound>)]) -> Vec<Panel> {
         lines: runs.iter().map(|(label, rounds)| Line { label: label.clone(), points: rounds.iter().map(|r| (r.after_step as f64, value(r))).collect() }).collect(),
     };
     let mut panels = vec![panel("mean test return", &|r| r.mean_return)];
-    for name in names.iter().filter(|n| !n.starts_with("r_")) {
+    for name in names.iter().filter(|n| !n.starts_with("r_") && *n != "outages") {
         panels.push(panel(name, &|r| r.metrics.iter().find(|(n, _)| n == name).map_or(f64::NAN, |m| m.1)));
     }
     panels

@@ -411,7 +411,10 @@ fn train(args: TrainArgs) -> Result<()> {
         println!("best test (after step {}): {}", best.after_step, describe(best));
     }
     let counters = env.counters();
-    println!("link: {} mocap gaps, {} mocap frames refused, {} unacknowledged commands, {} interventions", counters.mocap_missing, counters.mocap_rejected, counters.unacknowledged, counters.interventions);
+    println!(
+        "link: {} mocap gaps, {} mocap frames refused, {} unacknowledged commands, {} interventions, {} outages ridden out ({:.1} s)",
+        counters.mocap_missing, counters.mocap_rejected, counters.unacknowledged, counters.interventions, counters.outages, counters.outage_s
+    );
     println!("run saved in {}", out.display());
     Ok(())
 }

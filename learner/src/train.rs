@@ -49,6 +49,9 @@ pub struct RunSummary {
     pub steps_per_s: f64,
     pub best: Option<TestRound>,
     pub last: Option<TestRound>,
+    /// Transitions in the replay buffer at the end: = steps while it has room (a step is
+    /// counted when its transition is stored; one cut short by an outage is neither).
+    pub transitions: u64,
     pub out: PathBuf,
     /// Why the run stopped early (the link or the robot failed), if it did.
     pub error: Option<String>,
@@ -146,9 +149,9 @@ pub fn train(config: &TrainConfig, env: &mut dyn Environment, out: &Path, option
         bar.finish_and_clear();
         let dir = out.join("checkpoints/interrupted");
         let saved = learner.save(&dir, &encoder, step, None);
-        let updates = learner.finish().unwrap_or(0);
+        let (updates, transitions) = learner.finish().unwrap_or((0, 0));
         let wall_s = began.elapsed().as_secs_f64();
-        let summary = RunSummary { steps: step, episodes: episode, updates, wall_s, steps_per_s: step as f64 / wall_s, best, last, out: out.to_path_buf(), error: Some(format!("{e:#}")) };
+        let summary = RunSummary { steps: step, episodes: episode, updates, wall_s, steps_per_s: step as f64 / wall_s, best, last, transitions, out: out.to_path_buf(), error: Some(format!("{e:#}")) };
         std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
         let kept = match saved {
             Ok(()) => format!("the networks are saved in {}", dir.display()),
@@ -157,9 +160,9 @@ pub fn train(config: &TrainConfig, env: &mut dyn Environment, out: &Path, option
         return Err(e.context(format!("training stopped at step {step} (episode {episode}); {kept}")));
     }
     bar.finish_and_clear();
-    let updates = learner.finish()?;
+    let (updates, transitions) = learner.finish()?;
     let wall_s = began.elapsed().as_secs_f64();
-    let summary = RunSummary { steps: step, episodes: episode, updates, wall_s, steps_per_s: step as f64 / wall_s, best, last, out: out.to_path_buf(), error: None };
+    let summary = RunSummary { steps: step, episodes: episode, updates, wall_s, steps_per_s: step as f64 / wall_s, best, last, transitions, out: out.to_path_buf(), error: None };
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
     Ok(summary)
 }

@@ -126,6 +126,31 @@ impl Broker {
         self.wait_listening();
     }
 
+    /// Kills the broker (SIGKILL), leaves it down for `down`, then starts it again on the same
+    /// port: every session and retained message is lost.
+    pub fn restart_after(&mut self, down: Duration) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        std::thread::sleep(down);
+        self.child = spawn(&self.mosquitto, &self.dir);
+        self.wait_listening();
+    }
+
+    /// Kills the broker for good (SIGKILL).
+    pub fn kill(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
+    /// Freezes the broker (SIGSTOP) for `frozen`, then lets it go on (SIGCONT): connections
+    /// stay open but nothing moves.
+    pub fn freeze_for(&self, frozen: Duration) {
+        let signal = |s: &str| Command::new("kill").args([s, &self.child.id().to_string()]).status().expect("kill runs");
+        signal("-STOP");
+        std::thread::sleep(frozen);
+        signal("-CONT");
+    }
+
     fn wait_listening(&mut self) {
         let port = self.port;
         let deadline = Instant::now() + Duration::from_secs(10);

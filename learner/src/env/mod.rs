@@ -11,7 +11,7 @@ use std::f64::consts::PI;
 use std::time::{Duration, Instant};
 
 use anyhow::{Result, bail, ensure};
-use quaid_robot::{Gait, Inbound, InterventionKind, Link, MocapPose, NUM_SERVOS, RobotConfig, ServoCommand};
+use quaid_robot::{Gait, Inbound, InterventionKind, Link, LinkError, MocapPose, NUM_SERVOS, RobotConfig, ServoCommand};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -106,6 +106,10 @@ pub struct RobotEnv {
     training: bool,
     rng: ChaCha8Rng,
     timeout: Duration,
+    /// How long an outage is ridden out (`link.outage_limit_s`).
+    outage_limit: Duration,
+    /// The last reset rode out an outage: marked in its episode's first step.
+    outage_at_reset: bool,
     clock: Instant,
     /// The robot clock's last control period, seconds (the gait clock's step).
     last_dt_s: f64,
@@ -122,7 +126,7 @@ pub struct RobotEnv {
 }
 
 /// Link health counted over the whole run.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct EnvCounters {
     /// Telemetry samples with no new usable mocap frame (the previous pose was used).
     pub mocap_missing: u64,
@@ -131,6 +135,9 @@ pub struct EnvCounters {
     /// Telemetry samples whose `last_cmd_seq` did not acknowledge the command just sent.
     pub unacknowledged: u64,
     pub interventions: u64,
+    /// Link outages ridden out (`link.outage_limit_s`), and their total length, seconds.
+    pub outages: u64,
+    pub outage_s: f64,
 }
 
 /// What the last telemetry + mocap said.
@@ -166,6 +173,8 @@ impl RobotEnv {
             training: false,
             rng: ChaCha8Rng::seed_from_u64(config.seed ^ 0x4ead_1e55),
             timeout,
+            outage_limit: config.link.outage_limit(),
+            outage_at_reset: false,
             clock: Instant::now(),
             last_dt_s: NOMINAL_PERIOD_S,
             seq: 0,
@@ -194,6 +203,44 @@ impl RobotEnv {
     }
 
     /// Sends the filtered targets and waits for the telemetry that answers them.
+    /// One exchange; while the link is down or silent (broker restarting, WiFi gone, robot
+    /// offline), it keeps trying — a command per attempt, each waiting the telemetry timeout —
+    /// until the robot answers again or `link.outage_limit_s` has passed. Returns whether an
+    /// outage was ridden out.
+    fn exchange_through_outages(&mut self) -> Result<(Inbound, bool)> {
+        let is_outage = |e: &anyhow::Error| matches!(e.downcast_ref::<LearnerError>(), Some(LearnerError::Link(LinkError::Down(_) | LinkError::Timeout(_))));
+        let first = match self.exchange() {
+            Ok(inbound) => return Ok((inbound, false)),
+            Err(e) if self.outage_limit.is_zero() || !is_outage(&e) => return Err(e),
+            Err(e) => e,
+        };
+        let began = Instant::now();
+        loop {
+            let attempt = Instant::now();
+            match self.exchange() {
+                Ok(mut inbound) => {
+                    // Commands sent into the outage may be answered late, one sample each: read
+                    // up to the one that answers the newest, so that nothing lags behind.
+                    while inbound.telemetry.last_cmd_seq < self.seq {
+                        match self.link.next(self.timeout) {
+                            Ok(newer) => inbound = newer,
+                            Err(_) => break,
+                        }
+                    }
+                    self.counters.outages += 1;
+                    self.counters.outage_s += began.elapsed().as_secs_f64();
+                    return Ok((inbound, true));
+                }
+                Err(e) if !is_outage(&e) => return Err(e),
+                Err(e) if began.elapsed() >= self.outage_limit => {
+                    return Err(e.context(format!("the link stayed down for {:.0} s (link.outage_limit_s; first: {first:#})", began.elapsed().as_secs_f64())));
+                }
+                // A link that fails at once (not connected) is asked again at most 5× a second.
+                Err(_) => std::thread::sleep(Duration::from_millis(200).saturating_sub(attempt.elapsed())),
+            }
+        }
+    }
+
     fn exchange(&mut self) -> Result<Inbound> {
         self.seq += 1;
         let cmd = ServoCommand { seq: self.seq, t_us: self.clock.elapsed().as_micros() as u64, targets: self.targets };
@@ -260,8 +307,10 @@ impl Environment for RobotEnv {
     }
 
     fn reset(&mut self, kind: EpisodeKind) -> Result<Vec<f32>> {
-        // One exchange gives the current pose (and keeps the servos where they are).
-        let inbound = self.exchange()?;
+        // One exchange gives the current pose (and keeps the servos where they are). An outage
+        // here is marked in the episode it delayed.
+        let (inbound, outage) = self.exchange_through_outages()?;
+        self.outage_at_reset = outage;
         let now = self.sample(&inbound)?;
         self.training = matches!(kind, EpisodeKind::Train { .. });
         self.heading_offset = match kind {
@@ -278,6 +327,16 @@ impl Environment for RobotEnv {
     }
 
     fn step(&mut self, action: &[f32]) -> Result<Step> {
+        let mut step = self.step_inner(action)?;
+        if std::mem::take(&mut self.outage_at_reset) {
+            *step.metrics.last_mut().expect("`outages` is the last metric") += 1.0;
+        }
+        Ok(step)
+    }
+}
+
+impl RobotEnv {
+    fn step_inner(&mut self, action: &[f32]) -> Result<Step> {
         if action.len() != self.filtered.len() {
             return Err(LearnerError::BadAction(format!("the policy gave {} actions; this environment takes {}", action.len(), self.filtered.len())).into());
         }
@@ -294,8 +353,16 @@ impl Environment for RobotEnv {
         let hz = self.gait.as_ref().map_or(self.obs_cfg.clock_hz, |g| g.params.frequency_hz);
         self.phase = (self.phase + hz * dt_s).rem_euclid(1.0);
         self.targets = self.targets_from_filtered();
-        let inbound = self.exchange()?;
+        let (inbound, outage) = self.exchange_through_outages()?;
         let now = self.sample(&inbound)?;
+        if outage {
+            // The link was down: nothing across the gap is real. The episode ends here, the
+            // transition into it is not learned from (its earlier ones were).
+            self.last = Some(now);
+            let obs = self.observe(&now, &Sample { t_us: now.t_us, ..now }, &inbound.telemetry.positions, 0.0);
+            let measures = StepMeasures { outages: 1.0, ..Default::default() };
+            return Ok(Step { obs, reward: 0.0, terminal: false, truncated: true, replaced: false, metrics: metric_row(&RewardTerms::default(), &measures) });
+        }
         let prev = self.last.replace(now).expect("reset before step");
         self.last_dt_s = now.t_us.saturating_sub(prev.t_us) as f64 / 1e6;
         let current = self.current_above_threshold(&inbound.telemetry.current_a);

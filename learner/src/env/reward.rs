@@ -39,6 +39,8 @@ pub(super) struct StepMeasures {
     pub(super) falls: f64,
     pub(super) stuck: f64,
     pub(super) exits: f64,
+    /// The link went down (or silent) during this step; the episode ended there.
+    pub(super) outages: f64,
 }
 
 impl StepMeasures {
@@ -48,17 +50,18 @@ impl StepMeasures {
 }
 
 impl StepMeasures {
-    const NAMES: [(&'static str, Agg); 6] = [
+    const NAMES: [(&'static str, Agg); 7] = [
         ("distance_m", Agg::Sum),
         ("yaw_error_abs_rad", Agg::Mean),
         ("interventions", Agg::Sum),
         ("falls", Agg::Sum),
         ("stuck", Agg::Sum),
         ("exits", Agg::Sum),
+        ("outages", Agg::Sum),
     ];
 
-    fn values(&self) -> [f64; 6] {
-        [self.distance_m, self.yaw_error_abs_rad, self.interventions(), self.falls, self.stuck, self.exits]
+    fn values(&self) -> [f64; 7] {
+        [self.distance_m, self.yaw_error_abs_rad, self.interventions(), self.falls, self.stuck, self.exits, self.outages]
     }
 }
 

@@ -56,6 +56,10 @@ pub struct LinkConfig {
     /// Bounded queue capacity (inbound messages, outbound requests).
     #[serde(default = "default_queue")]
     pub queue: usize,
+    /// How long the trainer rides out a link outage (broker down, robot silent or offline),
+    /// seconds, before it gives up with an error; 0: give up at the first timeout.
+    #[serde(default = "default_outage_limit_s")]
+    pub outage_limit_s: f64,
     /// Directory that the TLS paths resolve against.
     #[serde(skip)]
     pub base_dir: PathBuf,
@@ -63,6 +67,9 @@ pub struct LinkConfig {
 
 fn default_broker() -> String {
     "mqtt://127.0.0.1:1883".into()
+}
+fn default_outage_limit_s() -> f64 {
+    300.0
 }
 fn default_connect_timeout_ms() -> u64 {
     5000
@@ -134,6 +141,9 @@ impl LinkConfig {
         if !(1..=60_000).contains(&self.connect_timeout_ms) || !(1..=60_000).contains(&self.telemetry_timeout_ms) {
             return Err(err("connect_timeout_ms and telemetry_timeout_ms must be in 1..=60000".into()));
         }
+        if !(self.outage_limit_s.is_finite() && (0.0..=86_400.0).contains(&self.outage_limit_s)) {
+            return Err(err(format!("outage_limit_s = {} must be in 0..=86400 seconds", self.outage_limit_s)));
+        }
         if !(1..=1_000_000).contains(&self.queue) {
             return Err(err(format!("queue = {} must be in 1..=1000000", self.queue)));
         }
@@ -149,6 +159,10 @@ impl LinkConfig {
 
     pub fn telemetry_timeout(&self) -> Duration {
         Duration::from_millis(self.telemetry_timeout_ms)
+    }
+
+    pub fn outage_limit(&self) -> Duration {
+        Duration::from_secs_f64(self.outage_limit_s)
     }
 }
 
