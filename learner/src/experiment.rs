@@ -201,6 +201,30 @@ pub fn run(config: &ExperimentConfig, base_dir: &Path, out: &Path, quick: bool, 
     Ok(results)
 }
 
+/// Redraws the report from the runs of `out` that are finished and validated, training and
+/// validating nothing (an experiment in progress, or one stopped): returns them.
+pub fn report_only(config: &ExperimentConfig, out: &Path, quick: bool) -> Result<Vec<RunResult>> {
+    let seeds = if quick { &config.quick.seeds } else { &config.seeds };
+    let mut results = Vec::new();
+    for strategy in &config.strategies {
+        for &seed in seeds {
+            let dir = out.join("runs").join(&strategy.name).join(format!("seed{seed}"));
+            let Ok(summary) = std::fs::read_to_string(dir.join("summary.json")) else { continue };
+            let Ok(summary) = serde_json::from_str::<serde_json::Value>(&summary) else { continue };
+            if !summary["error"].is_null() {
+                continue;
+            }
+            let validations: Option<Vec<Validation>> = config.courses.iter().map(|c| Course::load(c).ok().and_then(|c| load_validation(&dir.join("validate").join(&c.name)))).collect();
+            let (Some(validations), Ok(curve)) = (validations, crate::logs::read_tests(&dir.join("tests.csv"))) else { continue };
+            let Some(best) = curve.iter().max_by(|a, b| a.mean_return.total_cmp(&b.mean_return)).cloned() else { continue };
+            results.push(RunResult { strategy: strategy.name.clone(), seed, dir, best, curve, validations });
+        }
+    }
+    ensure!(!results.is_empty(), "{} holds no finished and validated run of this experiment yet", out.display());
+    report(config, out, &results, quick)?;
+    Ok(results)
+}
+
 /// Trains one run unless it already finished, then validates its best policy on every course
 /// not yet validated.
 #[allow(clippy::too_many_arguments)]

@@ -45,6 +45,10 @@ enum Command {
         /// Output folder (default: runs/experiment-<name>[-quick]).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Only redraw the report from the runs finished so far; train and validate nothing
+        /// (safe while the experiment runs).
+        #[arg(long)]
+        report: bool,
     },
     /// Print a markdown table of finished runs, grouped by name without `-seedN` (mean ± sd).
     Summarize {
@@ -227,13 +231,19 @@ fn main() -> Result<()> {
         }
         Command::Plot { run } => plot(&run),
         Command::Validate(args) => validate(args),
-        Command::Experiment { config, quick, out } => experiment(&config, quick, out),
+        Command::Experiment { config, quick, out, report } => experiment(&config, quick, out, report),
     }
 }
 
-fn experiment(path: &std::path::Path, quick: bool, out: Option<PathBuf>) -> Result<()> {
+fn experiment(path: &std::path::Path, quick: bool, out: Option<PathBuf>, report: bool) -> Result<()> {
     let (config, base_dir) = quaid_learner::experiment::ExperimentConfig::load(path)?;
     let out = out.unwrap_or_else(|| PathBuf::from(format!("runs/experiment-{}{}", config.name, if quick { "-quick" } else { "" })));
+    if report {
+        let done = quaid_learner::experiment::report_only(&config, &out, quick)?;
+        let seeds = if quick { config.quick.seeds.len() } else { config.seeds.len() };
+        println!("{} of {} runs finished and validated; the report: {}", done.len(), config.strategies.len() * seeds, out.join("summary.md").display());
+        return Ok(());
+    }
     let seeds = if quick { config.quick.seeds.len() } else { config.seeds.len() };
     eprintln!("experiment `{}`{}: {} strategies × {} seeds, {} at a time, into {}", config.name, if quick { " (quick)" } else { "" }, config.strategies.len(), seeds, config.jobs, out.display());
     let results = quaid_learner::experiment::run(&config, &base_dir, &out, quick, Some(stop_on_signals()?))?;

@@ -69,6 +69,12 @@ fn the_quick_experiment_writes_every_artefact_and_continues_where_it_stopped() {
     assert_eq!(std::fs::read_to_string(cut.join("tests.csv")).unwrap(), normal_tests);
     assert_eq!(std::fs::read_to_string(out.join("runs/uniform/seed0/validate/line/trajectory.csv")).unwrap(), uniform_line);
     assert_eq!(std::fs::read_to_string(out.join("results.csv")).unwrap(), results);
+    // --report redraws from what is there, training nothing: the same numbers.
+    std::fs::remove_file(out.join("results.csv")).unwrap();
+    let stdout = quaid(&["experiment", "--quick", "--report", "--out", out_s]).stdout;
+    assert!(String::from_utf8_lossy(&stdout).contains("6 of 6 runs"), "{}", String::from_utf8_lossy(&stdout));
+    assert_eq!(std::fs::read_to_string(out.join("results.csv")).unwrap(), results);
+    assert_eq!(std::fs::metadata(&kept).unwrap().modified().unwrap(), kept_time);
     std::fs::remove_dir_all(out).ok();
 }
 
