@@ -66,12 +66,23 @@ impl Broker {
         Self::launch(false)
     }
 
+    /// Mosquitto with the shipped deployment settings: robot/mosquitto/acl, every client's id
+    /// its login (`use_username_as_clientid`), and these `users` (password `<user>-pw`).
+    pub fn start_shipped(users: &[&str]) -> Self {
+        let acl = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../robot/mosquitto/acl")).expect("robot/mosquitto/acl");
+        Self::launch_with(false, &acl, users, "use_username_as_clientid true\n")
+    }
+
     /// The same with TLS only (mqtts://), with a throw-away CA made by `openssl`.
     pub fn start_tls() -> Self {
         Self::launch(true)
     }
 
     fn launch(tls: bool) -> Self {
+        Self::launch_with(tls, ACL, &USERS, "")
+    }
+
+    fn launch_with(tls: bool, acl_text: &str, users: &[&str], extra: &str) -> Self {
         let mosquitto = require("mosquitto");
         let passwd = require("mosquitto_passwd");
         let port = free_port();
@@ -79,8 +90,8 @@ impl Broker {
         std::fs::create_dir_all(&dir).expect("broker directory");
         let pw = dir.join("passwords");
         let acl = dir.join("acl");
-        std::fs::write(&acl, ACL).expect("acl file");
-        for (i, user) in USERS.iter().enumerate() {
+        std::fs::write(&acl, acl_text).expect("acl file");
+        for (i, user) in users.iter().enumerate() {
             let mut cmd = Command::new(&passwd);
             cmd.arg("-b");
             if i == 0 {
@@ -101,6 +112,7 @@ impl Broker {
             acl.display(),
             dir.join("mosquitto.log").display()
         );
+        text += extra;
         let ca = tls.then(|| {
             make_certificates(&dir);
             let f = |name: &str| dir.join(name).display().to_string();

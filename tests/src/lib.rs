@@ -55,8 +55,13 @@ pub struct DeviceThread {
 impl DeviceThread {
     /// Starts the device for `robot` and waits until its retained status says it is up.
     pub fn start(broker: &broker::Broker, robot: &str, config: TwinConfig, clock: Clock) -> Self {
+        Self::start_as(broker, "robot", robot, config, clock)
+    }
+
+    /// The same, logged in as `user`.
+    pub fn start_as(broker: &broker::Broker, user: &str, robot: &str, config: TwinConfig, clock: Clock) -> Self {
         let stop = Arc::new(AtomicBool::new(false));
-        let (cfg, id, flag) = (broker.config("robot"), robot.to_string(), stop.clone());
+        let (cfg, id, flag) = (broker.config(user), robot.to_string(), stop.clone());
         let handle = std::thread::spawn(move || {
             let twin = Twin::from_config(config).map_err(|e| LinkError::Down(e.to_string()))?;
             device::run(twin, &cfg, &id, clock, &flag)

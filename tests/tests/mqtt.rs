@@ -488,3 +488,54 @@ fn oversized_payloads_are_refused_and_counted_and_nobody_is_disconnected() {
     let report = device.stop();
     assert_eq!(report.status.rejected.too_large, 4, "{:?}", report.status.rejected);
 }
+
+/// The shipped deployment (robot/mosquitto: each robot's login is its id, pattern rules, every
+/// client's id its login): a second robot cannot publish telemetry or a retained status for
+/// another, nor kick it off by claiming its client id; its own topics work; the trainer drives
+/// its robot and no other.
+#[test]
+fn the_shipped_acl_keeps_each_robot_to_its_own_topics_and_its_client_id_to_itself() {
+    let broker = Broker::start_shipped(&["twin-0", "rob-b", "trainer-twin-0", "observer"]);
+    let device = DeviceThread::start_as(&broker, "twin-0", "twin-0", twin_config(""), Clock::Lockstep);
+    let watch = Endpoint::connect(&broker.config("observer"), "any", &[("quaid/#", QoS::AtLeastOnce)], None).unwrap();
+    let mut trainer = MqttLink::connect(&broker.config("trainer-twin-0"), "twin-0").unwrap();
+    let epoch = Instant::now();
+    trainer.send(&command(1, epoch, [0.0; 8])).unwrap();
+    trainer.wait_ack(1, WAIT).expect("the trainer drives its robot");
+
+    // Robot b, logged in as itself: spoofs a's telemetry and a retained e-stopped status, drives
+    // nothing of a's, and claims a's client id; then publishes on its own topic (allowed).
+    let a = Topics::new("twin-0");
+    let mut b = Endpoint::connect(&broker.config("rob-b"), "quaid-twin-0-robot", &[], None).unwrap();
+    let spoof = quaid_robot::Status { seq: 999, state: RobotState::Estopped, ..quaid_robot::Status::default() };
+    b.publish(&a.status, QoS::AtLeastOnce, true, spoof.encode()).unwrap();
+    b.publish(&a.telemetry, QoS::AtMostOnce, false, b"{\"v\":1,\"seq\":999}".to_vec()).unwrap();
+    b.publish(&a.cmd, QoS::AtMostOnce, false, command(2, epoch, [0.5; 8]).encode()).unwrap();
+    let own = quaid_robot::Status { seq: 7, state: RobotState::Online, ..quaid_robot::Status::default() };
+    b.publish(&Topics::new("rob-b").status, QoS::AtLeastOnce, true, own.encode()).unwrap();
+    // The trainer can command only its robot: its command to b is dropped by the broker.
+    let mut to_b = Endpoint::connect(&broker.config("trainer-twin-0"), "ignored", &[], None);
+    if let Ok(e) = to_b.as_mut() {
+        e.publish(&Topics::new("rob-b").cmd, QoS::AtMostOnce, false, command(1, epoch, [0.5; 8]).encode()).unwrap();
+    }
+
+    // a still answers its trainer (who had to reconnect after `to_b` took its login's id).
+    let mut trainer = MqttLink::connect(&broker.config("trainer-twin-0"), "twin-0").unwrap();
+    trainer.send(&command(3, epoch, [0.0; 8])).unwrap();
+    let t = trainer.wait_ack(3, WAIT).expect("robot a is still on the broker").telemetry;
+    assert_eq!(t.last_cmd_seq, 3);
+    let mut seen = Vec::new();
+    while let Some(m) = watch.recv_timeout(Duration::from_millis(300)) {
+        seen.push(m);
+    }
+    let on = |topic: &str| seen.iter().filter(|m| m.topic == topic).map(|m| m.payload.clone()).collect::<Vec<_>>();
+    for p in on(&a.status) {
+        let s = quaid_robot::Status::decode(&p).unwrap();
+        assert!(s.seq != 999 && s.state == RobotState::Online, "a's status was spoofed or a went offline: {s:?}");
+    }
+    assert!(on(&a.telemetry).iter().all(|p| !p.ends_with(b"\"seq\":999}")), "b published a's telemetry");
+    assert!(on(&Topics::new("rob-b").cmd).is_empty(), "the trainer reached robot b");
+    assert_eq!(on(&Topics::new("rob-b").status).len(), 1, "b's own status got through");
+    let report = device.stop();
+    assert_eq!(report.status.commands.applied, 2, "only the trainer's two commands: {:?}", report.status.commands);
+}
