@@ -17,6 +17,10 @@ pub enum LearnerError {
     /// A frame or value from the robot or mocap was not finite (counted, never used).
     #[error("not finite: {0}")]
     NonFinite(String),
+    /// A TD3 update produced a non-finite loss: the networks are no longer usable, so nothing
+    /// of them is saved or acted on after it.
+    #[error("the TD3 update diverged at update {update}: {what} is not finite")]
+    Diverged { update: u64, what: String },
     /// The run was asked to stop (Ctrl-C, SIGTERM): it stopped cleanly and saved what it had.
     #[error("stopped on request (Ctrl-C or SIGTERM)")]
     Stopped,

@@ -36,6 +36,8 @@ pub struct Evaluation {
 
 /// The frozen encoder and the actor of `checkpoint`, shaped by the run's `config` for `env`.
 pub fn load_policy(config: &TrainConfig, env: &dyn Environment, checkpoint: &Path) -> Result<(GruEncoder, Actor, Device)> {
+    // A damaged checkpoint is caught here; its previous one is used instead, if sound.
+    let checkpoint = &crate::checkpoint::verified(checkpoint)?;
     let device = config.run.backend.device()?;
     let obs_dim = env.obs_dim();
     let encoder = config.encoder.init(obs_dim, config.seed ^ 0x6e7c_0de7, &device);

@@ -8,7 +8,7 @@ use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
-use anyhow::{Context, Result, anyhow};
+use anyhow::{Result, anyhow};
 use quaid_models::burn::prelude::Device;
 use quaid_models::{Actor, GruEncoder, Td3, td3};
 use rand_chacha::ChaCha8Rng;
@@ -52,6 +52,11 @@ impl SyncLearner {
         self.credit -= 1.0;
         let batch = self.replay.sample(self.config.td3.batch_size, &mut self.rng);
         let stats = self.td3.update(&batch);
+        for (what, v) in [("the critic loss", Some(stats.critic_loss)), ("the actor loss", stats.actor_loss), ("the mean Q", Some(stats.q_mean))] {
+            if v.is_some_and(|v| !v.is_finite()) {
+                return Err(crate::LearnerError::Diverged { update: self.td3.updates(), what: what.into() }.into());
+            }
+        }
         let actor = stats.actor_loss.map(|l| l.to_string()).unwrap_or_default();
         writeln!(self.log, "{},{step},{},{actor},{}", self.td3.updates(), stats.critic_loss, stats.q_mean)?;
         Ok(stats)
@@ -209,7 +214,7 @@ impl Learner {
 
     pub(crate) fn save(&mut self, dir: &Path, encoder: &GruEncoder, step: u64, round: Option<&TestRound>) -> Result<()> {
         match self {
-            Learner::Sync(l) => save_checkpoint(&l.td3, encoder, dir, step, round),
+            Learner::Sync(l) => save_checkpoint(&l.td3, encoder, dir, step, round, None),
             Learner::Concurrent { service, .. } => service.save(dir, encoder, step, round),
         }
     }
@@ -238,13 +243,9 @@ fn learner_thread(mut l: SyncLearner, rx: Receiver<ToLearner>, board: Board) -> 
                 }
             }
             ToLearner::Save { dir, encoder_path, step, round, reply } => {
-                let saved = save_checkpoint(&l.td3, &empty_encoder(), &dir, step, round.as_ref()).and_then(|_| {
-                    // Plain TD3 (encoder.hidden = 0) has no encoder file to move.
-                    if encoder_path.exists() {
-                        std::fs::rename(&encoder_path, dir.join("encoder.bpk")).with_context(|| format!("moving the encoder into {}", dir.display()))?;
-                    }
-                    Ok(())
-                });
+                // Plain TD3 (encoder.hidden = 0) has no encoder file to move.
+                let file = encoder_path.exists().then_some(encoder_path.as_path());
+                let saved = save_checkpoint(&l.td3, &empty_encoder(), &dir, step, round.as_ref(), file);
                 let _ = reply.send(saved);
             }
             ToLearner::Stop => return false,

@@ -148,14 +148,18 @@ pub fn train(config: &TrainConfig, env: &mut dyn Environment, out: &Path, option
         // The robot or the link failed: keep what was learned, say where it is.
         bar.finish_and_clear();
         let dir = out.join("checkpoints/interrupted");
-        let saved = learner.save(&dir, &encoder, step, None);
+        // Diverged networks (a non-finite loss, or a non-finite action from the policy) are not
+        // worth keeping: the checkpoints of the test rounds are.
+        let diverged = matches!(e.downcast_ref::<crate::LearnerError>(), Some(crate::LearnerError::Diverged { .. } | crate::LearnerError::BadAction(_)));
+        let saved = if diverged { Err(anyhow::anyhow!("diverged")) } else { learner.save(&dir, &encoder, step, None) };
         let (updates, transitions) = learner.finish().unwrap_or((0, 0));
         let wall_s = began.elapsed().as_secs_f64();
         let summary = RunSummary { steps: step, episodes: episode, updates, wall_s, steps_per_s: step as f64 / wall_s, best, last, transitions, out: out.to_path_buf(), error: Some(format!("{e:#}")) };
         std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
-        let kept = match saved {
-            Ok(()) => format!("the networks are saved in {}", dir.display()),
-            Err(s) => format!("saving the networks failed too: {s:#}"),
+        let kept = match (saved, diverged) {
+            (Ok(()), _) => format!("the networks are saved in {}", dir.display()),
+            (Err(_), true) => "the diverged networks were not saved (checkpoints/best and latest are from before)".into(),
+            (Err(s), false) => format!("saving the networks failed too: {s:#}"),
         };
         return Err(e.context(format!("training stopped at step {step} (episode {episode}); {kept}")));
     }

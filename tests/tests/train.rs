@@ -551,3 +551,55 @@ fn a_broker_gone_for_good_stops_the_run_after_the_outage_limit_with_the_networks
     drop(device);
     std::fs::remove_dir_all(out).ok();
 }
+
+/// Checkpoints carry a checksum per file and keep the one before: a corrupt or truncated file
+/// is caught on load, which falls back to the previous checkpoint; with both damaged, the error
+/// names the file.
+#[test]
+fn a_damaged_checkpoint_is_caught_on_load_and_the_previous_one_is_used() {
+    use quaid_learner::checkpoint::{previous, verified, verify};
+    let config = config(TWIN_SHORT);
+    let (out, _) = twin_run(&config, "damaged");
+    let latest = out.join("checkpoints/latest");
+    let prev = previous(&latest);
+    assert!(prev.join("actor.bpk").is_file(), "two test rounds: the previous latest is kept");
+    verify(&latest).unwrap();
+    verify(&prev).unwrap();
+    assert_eq!(verified(&latest).unwrap(), latest);
+    let policy = |dir: &std::path::Path| {
+        let link = open_link(&config.link, seeded_twin(&config)).unwrap();
+        let env = RobotEnv::new(link, &config, &quaid_learner::twin::robot_config(&config).unwrap(), Duration::from_secs(2)).unwrap();
+        quaid_learner::eval::load_policy(&config, &env, dir).map(|_| ())
+    };
+    // One flipped byte in the actor.
+    let actor = latest.join("actor.bpk");
+    let mut bytes = std::fs::read(&actor).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0x40;
+    std::fs::write(&actor, &bytes).unwrap();
+    let err = format!("{:#}", verify(&latest).unwrap_err());
+    assert!(err.contains("actor.bpk is damaged"), "{err}");
+    assert_eq!(verified(&latest).unwrap(), prev);
+    policy(&latest).expect("the previous checkpoint loads instead");
+    // A truncated critic in the previous one too: nothing sound is left, and the error says why.
+    let critic = prev.join("critic.bpk");
+    let len = std::fs::metadata(&critic).unwrap().len();
+    std::fs::File::options().write(true).open(&critic).unwrap().set_len(len / 3).unwrap();
+    let err = format!("{:#}", policy(&latest).unwrap_err());
+    assert!(err.contains("actor.bpk is damaged") && err.contains("critic.bpk is damaged"), "{err}");
+    std::fs::remove_dir_all(out).ok();
+}
+
+/// A TD3 update that blows up (a learning rate of 1e30) stops the run in that update: the error
+/// says so, and no checkpoint of the diverged networks is written.
+#[test]
+fn a_diverging_update_stops_the_run_before_anything_non_finite_is_saved() {
+    let config = config(&format!("{SMALL}\n").replace("critic_lr = 1e-3", "critic_lr = 1e30").replace("actor_lr = 1e-3", "actor_lr = 1e30"));
+    let out = out_dir("diverge");
+    let mut env = Reach { x: [0.0; 2], rng: 5 };
+    let err = train(&config, &mut env, &out, &TrainOptions::default()).unwrap_err();
+    assert!(matches!(err.downcast_ref::<quaid_learner::LearnerError>(), Some(quaid_learner::LearnerError::Diverged { .. })), "{err:#}");
+    assert!(format!("{err:#}").contains("not saved"), "{err:#}");
+    assert!(!out.join("checkpoints/interrupted").exists());
+    std::fs::remove_dir_all(out).ok();
+}
