@@ -512,7 +512,8 @@ fn training_through_mosquitto_rides_out_broker_restarts_and_a_frozen_broker() {
     assert_eq!(summary.transitions, summary.steps, "every step's transition stored once");
     // Each restart or freeze costs one outage, unless it fell between two exchanges.
     assert!(counters.outages >= 4, "{counters:?}");
-    assert!(counters.outage_s / counters.outages as f64 <= 10.0, "{counters:?}");
+    assert!(counters.outage_max_s < 10.0, "{counters:?}");
+    eprintln!("{} outages, {:.1} s in all, the longest {:.1} s", counters.outages, counters.outage_s, counters.outage_max_s);
     // Each outage ended its episode, marked in the log.
     let log = std::fs::read_to_string(out.join("episodes.csv")).unwrap();
     let header: Vec<&str> = log.lines().next().unwrap().split(',').collect();

@@ -138,6 +138,8 @@ pub struct EnvCounters {
     /// Link outages ridden out (`link.outage_limit_s`), and their total length, seconds.
     pub outages: u64,
     pub outage_s: f64,
+    /// The longest outage, seconds.
+    pub outage_max_s: f64,
 }
 
 /// What the last telemetry + mocap said.
@@ -229,6 +231,7 @@ impl RobotEnv {
                     }
                     self.counters.outages += 1;
                     self.counters.outage_s += began.elapsed().as_secs_f64();
+                    self.counters.outage_max_s = self.counters.outage_max_s.max(began.elapsed().as_secs_f64());
                     return Ok((inbound, true));
                 }
                 Err(e) if !is_outage(&e) => return Err(e),
