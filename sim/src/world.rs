@@ -89,8 +89,10 @@ impl RobotModel {
                 )));
             }
         }
+        check_leg_order(&config, &urdf).map_err(mismatch)?;
         if let Some(legs) = &config.legs {
             check_leg_lengths(&config, &urdf, legs).map_err(mismatch)?;
+            check_stance(&config, legs).map_err(mismatch)?;
         }
         Ok(Self { config, urdf, origin: origin.to_string(), mesh_dir: mesh_dir.to_path_buf() })
     }
@@ -355,6 +357,44 @@ fn lowest_point(w: &PhysicsWorld) -> f32 {
 /// The configuration's `[legs]` (what the gait's inverse kinematics assumes) against the URDF:
 /// the thigh is the knee joint's offset from the hip, the shank the offset of the shank link's
 /// lowest collision shape (the foot) from the knee.
+/// Servos come in (hip, knee) pairs per leg: a hip's joint hangs from the body, its knee from
+/// the hip's child. A swapped pair would drive the wrong joints (and the robot would fall).
+fn check_leg_order(config: &RobotConfig, urdf: &urdf_rs::Robot) -> Result<(), String> {
+    let joint = |name: &str| urdf.joints.iter().find(|j| j.name == name);
+    for (leg, pair) in config.joints.chunks(2).enumerate() {
+        let (Some(hip), Some(knee)) = (joint(&pair[0].name), joint(&pair[1].name)) else { continue };
+        if hip.parent.link != config.body_link {
+            return Err(format!(
+                "servo {} (`{}`) is a leg's first, its hip, but joint `{}` hangs from `{}`, not the body `{}`: are two entries swapped?",
+                2 * leg, pair[0].name, hip.name, hip.parent.link, config.body_link
+            ));
+        }
+        if knee.parent.link != hip.child.link {
+            return Err(format!(
+                "servo {} (`{}`) is the knee of hip `{}`, but joint `{}` hangs from `{}`, not `{}`: are two entries swapped?",
+                2 * leg + 1, pair[1].name, pair[0].name, knee.name, knee.parent.link, hip.child.link
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The calibrated stance (u = 0) must stand: each foot below its hip, not far in front or
+/// behind (a wrong neutral angle or direction would put the robot on its knees).
+fn check_stance(config: &RobotConfig, legs: &quaid_robot::LegGeometry) -> Result<(), String> {
+    let reach = legs.thigh_m + legs.shank_m;
+    for (leg, pair) in config.joints.chunks(2).enumerate() {
+        let (x, z) = quaid_robot::gait::forward_kinematics(legs, f64::from(pair[0].to_angle(0.0)), f64::from(pair[1].to_angle(0.0)));
+        if z > -0.5 * reach || x.abs() > 0.35 * reach {
+            return Err(format!(
+                "the calibrated stance of leg {leg} (`{}`, `{}` at u = 0: {:.3}, {:.3} rad) puts its foot at x = {x:.3} m, z = {z:.3} m from the hip: a standing foot is below it (z < {:.3}, |x| < {:.3}). Check neutral_rad and direction",
+                pair[0].name, pair[1].name, pair[0].to_angle(0.0), pair[1].to_angle(0.0), -0.5 * reach, 0.35 * reach
+            ));
+        }
+    }
+    Ok(())
+}
+
 fn check_leg_lengths(config: &RobotConfig, urdf: &urdf_rs::Robot, legs: &quaid_robot::LegGeometry) -> Result<(), String> {
     const TOLERANCE_M: f64 = 0.002;
     for knee in config.joints.iter().skip(1).step_by(2) {

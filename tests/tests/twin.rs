@@ -519,6 +519,17 @@ fn bad_robot_descriptions_give_errors_that_name_the_problem() {
     let urdf = DEFAULT_URDF.replace(r#"<limit lower="-1.6" upper="1.6""#, r#"<limit lower="-1.6" upper="0.05""#);
     let err = RobotModel::new(config, &urdf, "tight.urdf", dir).unwrap_err().to_string();
     assert!(err.contains("fl_hip") && err.contains("limits"), "{err}");
+    // A hip and a knee entry swapped: refused before the robot falls.
+    let mut swapped = RobotConfig::builtin();
+    swapped.joints.swap(2, 3);
+    let err = RobotModel::new(swapped, DEFAULT_URDF, "swapped.toml", dir).unwrap_err().to_string();
+    assert!(err.contains("servo 2") && err.contains("swapped"), "{err}");
+    // A stance that kneels (the knee's neutral angle far off): refused, naming the leg.
+    let mut kneeling = RobotConfig::builtin();
+    kneeling.joints[1].neutral_rad += 1.2;
+    kneeling.joints[1].half_range_rad = 0.1;
+    let err = RobotModel::new(kneeling, DEFAULT_URDF, "kneeling.toml", dir).unwrap_err().to_string();
+    assert!(err.contains("stance of leg 0") && err.contains("neutral_rad"), "{err}");
     // Missing files, named.
     let err = RobotModel::load(std::path::Path::new("/nonexistent/robot.toml")).unwrap_err().to_string();
     assert!(err.contains("/nonexistent/robot.toml"), "{err}");
