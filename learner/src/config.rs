@@ -49,6 +49,10 @@ pub struct RunConfig {
     pub updates_per_step: f64,
     pub replay_capacity: usize,
     pub test_every: usize,
+    /// Also save `checkpoints/latest` at the first episode end after every this many steps
+    /// (0: only at test rounds), so that a crash loses at most that much.
+    #[serde(default)]
+    pub checkpoint_every_steps: u64,
     pub test_heading_offsets_deg: Vec<f64>,
     pub backend: Backend,
     /// What a training episode does when the robot leaves the platform and is put back.

@@ -102,6 +102,10 @@ pub fn train(config: &TrainConfig, env: &mut dyn Environment, out: &Path, option
             let mut agent = Explorer { learner: &mut learner, step: &mut step, rng: &mut rng, noise, act_dim, config, stop: options.stop.as_deref() };
             let record = run_episode(env, &encoder, EpisodeKind::Train { steps: start_step }, limit, episode, start_step, &mut agent)?;
             write_episode(&mut episodes_csv, &record)?;
+            let every = config.run.checkpoint_every_steps;
+            if every > 0 && step / every > start_step / every {
+                learner.save(&out.join("checkpoints/latest"), &encoder, step, last.as_ref())?;
+            }
             if let Some(i) = intervention_col {
                 interventions += record.metrics[i];
             }

@@ -604,3 +604,20 @@ fn a_diverging_update_stops_the_run_before_anything_non_finite_is_saved() {
     assert!(!out.join("checkpoints/interrupted").exists());
     std::fs::remove_dir_all(out).ok();
 }
+
+/// `run.checkpoint_every_steps`: `checkpoints/latest` is saved between test rounds too, so that
+/// a crash loses at most that many steps.
+#[test]
+fn checkpoints_are_saved_every_n_steps_between_test_rounds() {
+    let config = config(&format!("{SMALL}").replace("warmup_steps = 300", "warmup_steps = 300\ncheckpoint_every_steps = 100"));
+    let out = out_dir("every");
+    let mut env = Failing { inner: Reach { x: [0.0; 2], rng: 9 }, steps: 0, fail_at: 1000 };
+    train(&config, &mut env, &out, &TrainOptions::default()).unwrap_err();
+    // 1000 environment steps are ≈ 880 training steps (a test round of 4 × 30 steps at 600):
+    // the round saved it at 600, the periodic saves up to the first episode end after 800.
+    let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("checkpoints/latest/meta.json")).unwrap()).unwrap();
+    let step = meta["step"].as_u64().unwrap();
+    assert!((800..880).contains(&step), "latest saved at step {step}");
+    quaid_learner::checkpoint::verify(&out.join("checkpoints/latest")).unwrap();
+    std::fs::remove_dir_all(out).ok();
+}
