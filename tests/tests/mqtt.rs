@@ -539,3 +539,33 @@ fn the_shipped_acl_keeps_each_robot_to_its_own_topics_and_its_client_id_to_itsel
     let report = device.stop();
     assert_eq!(report.status.commands.applied, 2, "only the trainer's two commands: {:?}", report.status.commands);
 }
+
+/// A flood: 10 000 bad commands as fast as the broker takes them. The robot stays connected
+/// and online, applies none, and accounts for every one — refused as malformed, or dropped from
+/// its bounded inbound queue (`queue_dropped`) — then goes on applying good commands.
+#[test]
+fn a_flood_of_ten_thousand_bad_commands_is_counted_and_the_robot_stays_up() {
+    let broker = Broker::start();
+    let device = DeviceThread::start(&broker, "flood-0", twin_config(""), Clock::Lockstep);
+    let topics = Topics::new("flood-0");
+    let mut observer = Observer::connect(&broker.config("observer"), "flood-0", "test-flood");
+    let mut raw = Endpoint::connect(&broker.config("trainer"), "test-flood-raw", &[], None).unwrap();
+    let started = Instant::now();
+    let mut sent = 0u64;
+    while sent < 10_000 {
+        // rumqttc's request queue is bounded too: a full one is retried, not lost.
+        if raw.publish(&topics.cmd, QoS::AtMostOnce, false, b"{flood".to_vec()).unwrap() {
+            sent += 1;
+        } else {
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
+    let status = observer.status_until(Duration::from_secs(30), |s| s.rejected.malformed + s.commands.queue_dropped == 10_000);
+    eprintln!("10 000 bad commands in {:?}: {} refused as malformed, {} dropped from the queue", started.elapsed(), status.rejected.malformed, status.commands.queue_dropped);
+    assert_eq!((status.commands.applied, status.state), (0, RobotState::Online));
+    let mut trainer = MqttLink::connect(&broker.config("trainer"), "flood-0").unwrap();
+    trainer.send(&command(1, Instant::now(), [0.0; 8])).unwrap();
+    trainer.wait_ack(1, WAIT).expect("the robot still applies commands after the flood");
+    assert_eq!(observer.offline_seen, 0);
+    drop(device.stop());
+}
