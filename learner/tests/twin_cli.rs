@@ -213,3 +213,49 @@ fn ctrl_c_stops_training_cleanly_keeping_the_networks_the_summary_and_whole_log_
     }
     std::fs::remove_dir_all(out).ok();
 }
+
+fn rss_kib(pid: u32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    status.lines().find_map(|l| l.strip_prefix("VmRSS:")).and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok()).expect("VmRSS")
+}
+
+/// A scaled soak: `quaid train` driving `quaid twin` through Mosquitto for 40 s (a full replay
+/// buffer after the first seconds). Neither process's memory grows by 10 % or more between 10 s
+/// and 40 s. (Longer runs: RELIABILITY.md.)
+#[test]
+fn a_soak_through_mosquitto_holds_both_processes_memory_steady() {
+    let broker = Broker::start();
+    let robot = "soak-0";
+    let mut twin = spawn_twin(&broker, robot);
+    let dir = std::env::temp_dir().join(format!("quaid-soak-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("soak.toml");
+    let link = format!("[link]\nkind = \"mqtt\"\nbroker = \"{}\"\nrobot = \"{robot}\"\nusername = \"trainer\"\npassword_env = \"QUAID_TEST_PW\"\n", broker.url());
+    let run = "[run]\nepisode_steps = 200\nwarmup_steps = 500\nreplay_capacity = 2000\ntest_every = 10\n[td3]\nhidden = [32, 32]\nbatch_size = 32\n[encoder]\nhidden = 8\n";
+    std::fs::write(&config, format!("{run}{link}")).unwrap();
+    let mut trainer = Command::new(env!("CARGO_BIN_EXE_quaid"))
+        .args(["train", "--quiet", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(dir.join("run"))
+        .env("QUAID_TEST_PW", password("trainer"))
+        .stderr(Stdio::null())
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("quaid train starts");
+    std::thread::sleep(Duration::from_secs(10));
+    let early = (rss_kib(trainer.id()), rss_kib(twin.id()));
+    std::thread::sleep(Duration::from_secs(30));
+    let late = (rss_kib(trainer.id()), rss_kib(twin.id()));
+    let steps = std::fs::read_to_string(dir.join("run/episodes.csv")).unwrap().lines().count();
+    signal(&trainer, "INT");
+    exit_within(&mut trainer, Duration::from_secs(10));
+    signal(&twin, "TERM");
+    exit_within(&mut twin, WAIT);
+    eprintln!("RSS trainer {} → {} KiB, twin {} → {} KiB over 30 s ({steps} episode rows)", early.0, late.0, early.1, late.1);
+    assert!(steps > 20, "the soak hardly ran: {steps} episodes");
+    assert!((late.0 as f64) < 1.1 * early.0 as f64, "the trainer grew from {} to {} KiB", early.0, late.0);
+    assert!((late.1 as f64) < 1.1 * early.1 as f64, "the twin grew from {} to {} KiB", early.1, late.1);
+    std::fs::remove_dir_all(dir).ok();
+}
