@@ -48,8 +48,9 @@ pub struct ExperimentConfig {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ValidationConfig {
-    /// A new heading this often, seconds (the paper: 5).
-    pub period_s: f64,
+    /// Each course is followed once per heading period, seconds (the paper: 5; a faster robot
+    /// covers more ground between headings, so shorter ones compare like with like).
+    pub periods_s: Vec<f64>,
     /// Give up on a course after this long, seconds.
     pub max_time_s: f64,
     /// The twin's seed for validations (not a training seed).
@@ -94,11 +95,28 @@ impl ExperimentConfig {
         for c in &self.courses {
             Course::load(c)?;
         }
-        FollowConfig { period_s: self.validation.period_s, ..Default::default() }.validate()?;
+        ensure!(!self.validation.periods_s.is_empty(), "validation.periods_s needs at least one period");
+        for &p in &self.validation.periods_s {
+            FollowConfig { period_s: p, ..Default::default() }.validate()?;
+        }
         for t in [self.validation.max_time_s, self.quick.max_time_s] {
             ensure!(t.is_finite() && t > 0.0, "validation times must be positive seconds, got {t}");
         }
         Ok(())
+    }
+
+    /// Every validation of a run: the course, its heading period and its folder under
+    /// `validate/` (`<course>-<period>s`), courses in order, then periods.
+    pub fn validations(&self) -> Result<Vec<(Course, f64, String)>> {
+        let mut out = Vec::new();
+        for c in &self.courses {
+            let course = Course::load(c)?;
+            for &p in &self.validation.periods_s {
+                let dir = format!("{}-{p}s", course.name);
+                out.push((course.clone(), p, dir));
+            }
+        }
+        Ok(out)
     }
 
     /// The training configuration of `strategy` for `seed` (quick: with `quick.train` merged).
@@ -201,26 +219,23 @@ pub fn run(config: &ExperimentConfig, base_dir: &Path, out: &Path, quick: bool, 
     Ok(results)
 }
 
-/// Redraws the report from the runs of `out` that are finished and validated, training and
-/// validating nothing (an experiment in progress, or one stopped): returns them.
-pub fn report_only(config: &ExperimentConfig, out: &Path, quick: bool) -> Result<Vec<RunResult>> {
+/// Redraws the report from the runs of `out` that have finished, training nothing: a finished
+/// run not yet validated on every course is validated first (seconds each). Safe while the
+/// experiment runs. Returns the runs reported.
+pub fn report_only(config: &ExperimentConfig, base_dir: &Path, out: &Path, quick: bool) -> Result<Vec<RunResult>> {
     let seeds = if quick { &config.quick.seeds } else { &config.seeds };
+    let max_time_s = if quick { config.quick.max_time_s } else { config.validation.max_time_s };
     let mut results = Vec::new();
     for strategy in &config.strategies {
         for &seed in seeds {
+            let train_config = config.train_config(base_dir, strategy, seed, quick)?;
             let dir = out.join("runs").join(&strategy.name).join(format!("seed{seed}"));
-            let Ok(summary) = std::fs::read_to_string(dir.join("summary.json")) else { continue };
-            let Ok(summary) = serde_json::from_str::<serde_json::Value>(&summary) else { continue };
-            if !summary["error"].is_null() {
-                continue;
+            if finished(&dir, train_config.total_steps()) {
+                results.push(validated(config, strategy, seed, &train_config, &dir, max_time_s, &ProgressBar::hidden())?);
             }
-            let validations: Option<Vec<Validation>> = config.courses.iter().map(|c| Course::load(c).ok().and_then(|c| load_validation(&dir.join("validate").join(&c.name)))).collect();
-            let (Some(validations), Ok(curve)) = (validations, crate::logs::read_tests(&dir.join("tests.csv"))) else { continue };
-            let Some(best) = curve.iter().max_by(|a, b| a.mean_return.total_cmp(&b.mean_return)).cloned() else { continue };
-            results.push(RunResult { strategy: strategy.name.clone(), seed, dir, best, curve, validations });
         }
     }
-    ensure!(!results.is_empty(), "{} holds no finished and validated run of this experiment yet", out.display());
+    ensure!(!results.is_empty(), "{} holds no finished run of this experiment yet", out.display());
     report(config, out, &results, quick)?;
     Ok(results)
 }
@@ -239,17 +254,21 @@ fn one_run(config: &ExperimentConfig, strategy: &Strategy, seed: u64, train_conf
         let mut env = RobotEnv::new(link, train_config, &robot_config(train_config)?, train_config.link.telemetry_timeout())?;
         train(train_config, &mut env, dir, &TrainOptions { bar: Some(bar.clone()), stop, ..Default::default() })?;
     }
+    validated(config, strategy, seed, train_config, dir, max_time_s, bar)
+}
+
+/// A finished run's result, its best policy validated on every course not yet validated.
+fn validated(config: &ExperimentConfig, strategy: &Strategy, seed: u64, train_config: &TrainConfig, dir: &Path, max_time_s: f64, bar: &ProgressBar) -> Result<RunResult> {
     let curve = crate::logs::read_tests(&dir.join("tests.csv"))?;
     let best = curve.iter().max_by(|a, b| a.mean_return.total_cmp(&b.mean_return)).cloned().with_context(|| format!("{} has no test round", dir.display()))?;
-    let follow_config = FollowConfig { period_s: config.validation.period_s, ..Default::default() };
     let mut validations = Vec::new();
-    for name in &config.courses {
-        let course = Course::load(name)?;
-        let vdir = dir.join("validate").join(&course.name);
+    for (course, period_s, name) in config.validations()? {
+        let follow_config = FollowConfig { period_s, ..Default::default() };
+        let vdir = dir.join("validate").join(&name);
         let v = match load_validation(&vdir) {
             Some(v) => v,
             None => {
-                bar.set_message(format!("validating on {}", course.name));
+                bar.set_message(format!("validating on {name}"));
                 let v = validate_policy(train_config, &dir.join("checkpoints/best"), &course, &follow_config, max_time_s, config.validation.seed, 0.0)?;
                 v.save(&vdir)?;
                 v
@@ -335,14 +354,14 @@ fn pm(values: &[f64], digits: usize) -> String {
     if values.len() > 1 { format!("{m:.digits$} ± {s:.digits$}") } else { format!("{m:.digits$}") }
 }
 
-/// `results.csv`, `summary.md`, `learning_curves.{svg,png}`, `trajectories-<course>.{svg,png}`.
+/// `results.csv`, `summary.md`, `learning_curves.{svg,png}`, `trajectories-<course>-<period>s.{svg,png}`.
 pub fn report(config: &ExperimentConfig, out: &Path, results: &[RunResult], quick: bool) -> Result<()> {
-    let mut csv = String::from("strategy,seed,best_after_step,best_return,distance_m,yaw_error_abs_rad,course,completed,waypoints_reached,waypoints,interventions,time_s,path_m,cross_track_mean_m,cross_track_max_m\n");
+    let mut csv = String::from("strategy,seed,best_after_step,best_return,distance_m,yaw_error_abs_rad,course,period_s,completed,waypoints_reached,waypoints,interventions,time_s,path_m,cross_track_mean_m,cross_track_max_m\n");
     for r in results {
         for v in &r.validations {
             let _ = writeln!(
                 csv,
-                "{},{},{},{:.3},{:.4},{:.4},{},{},{},{},{},{:.2},{:.3},{:.4},{:.4}",
+                "{},{},{},{:.3},{:.4},{:.4},{},{},{},{},{},{},{:.2},{:.3},{:.4},{:.4}",
                 r.strategy,
                 r.seed,
                 r.best.after_step,
@@ -350,6 +369,7 @@ pub fn report(config: &ExperimentConfig, out: &Path, results: &[RunResult], quic
                 metric(&r.best, "distance_m"),
                 metric(&r.best, "yaw_error_abs_rad"),
                 v.course.name,
+                v.follow.period_s,
                 v.completed,
                 v.waypoints_reached,
                 v.waypoints,
@@ -366,7 +386,8 @@ pub fn report(config: &ExperimentConfig, out: &Path, results: &[RunResult], quic
     let strategies: Vec<&Strategy> = config.strategies.iter().filter(|s| results.iter().any(|r| r.strategy == s.name)).collect();
     let runs_of = |s: &Strategy| results.iter().filter(|r| r.strategy == s.name).collect::<Vec<_>>();
     let mut md = format!("# Experiment `{}`{}\n\n", config.name, if quick { " (--quick: scaled down, not the study)" } else { "" });
-    let _ = writeln!(md, "{} runs; best policy of each run by its mean test return; validation on the twin (seed {}), a new heading every {} s, at most {} s per course. Mean ± standard deviation over seeds.\n", results.len(), config.validation.seed, config.validation.period_s, if quick { config.quick.max_time_s } else { config.validation.max_time_s });
+    let periods: Vec<String> = config.validation.periods_s.iter().map(|p| format!("{p} s")).collect();
+    let _ = writeln!(md, "{} runs; best policy of each run by its mean test return; validation on the twin (seed {}), a new heading every {} (the paper: 5 s), at most {} s per course. Mean ± standard deviation over seeds.\n", results.len(), config.validation.seed, periods.join(" or "), if quick { config.quick.max_time_s } else { config.validation.max_time_s });
     md.push_str("## Training (best test round)\n\n| strategy | seeds | best test return | distance per test episode, m | mean \\|yaw error\\|, ° |\n|---|---|---|---|---|\n");
     for s in &strategies {
         let runs = runs_of(s);
@@ -381,10 +402,12 @@ pub fn report(config: &ExperimentConfig, out: &Path, results: &[RunResult], quic
             pm(&col(&|r| metric(&r.best, "yaw_error_abs_rad").to_degrees()), 1)
         );
     }
-    md.push_str("\n## Validation\n\n| strategy | course | completed | waypoints reached | interventions | cross-track mean, m | cross-track max, m | time, s |\n|---|---|---|---|---|---|---|---|\n");
+    let legs = config.validations()?;
+    md.push_str("\n## Validation\n\n| strategy | course, heading period | completed | waypoints reached | interventions | cross-track mean, m | cross-track max, m | time, s |\n|---|---|---|---|---|---|---|---|\n");
     for s in &strategies {
         let runs = runs_of(s);
-        for (c, name) in config.courses.iter().enumerate() {
+        for (c, (course, period_s, _)) in legs.iter().enumerate() {
+            let name = format!("{}, {period_s} s", course.name);
             let vs: Vec<&Validation> = runs.iter().filter_map(|r| r.validations.get(c)).collect();
             let col = |f: &dyn Fn(&Validation) -> f64| vs.iter().map(|v| f(v)).collect::<Vec<_>>();
             let _ = writeln!(
@@ -428,18 +451,17 @@ pub fn report(config: &ExperimentConfig, out: &Path, results: &[RunResult], quic
     crate::plot::curves(&out.join("learning_curves"), "training steps (mean over seeds)", &panels)?;
     md.push_str("\n## Figures\n\n![learning curves](learning_curves.png)\n\n");
 
-    // Trajectories: per course, each strategy's best run (by best test return).
-    for (c, name) in config.courses.iter().enumerate() {
-        let course = Course::load(name)?;
+    // Trajectories: per course and period, each strategy's best run (by best test return).
+    for (c, (course, period_s, dir)) in legs.iter().enumerate() {
         let paths: Vec<_> = strategies
             .iter()
             .filter_map(|s| runs_of(s).into_iter().max_by(|a, b| a.best.mean_return.total_cmp(&b.best.mean_return)))
             .filter_map(|r| r.validations.get(c).map(|v| v.path(&format!("{} (seed {}){}", r.strategy, r.seed, if v.completed { "" } else { ": not completed" }))))
             .collect();
-        crate::plot::trajectory(&out.join(format!("trajectories-{}", course.name)), &format!("{}: each strategy's best run", course.name), &course, &paths)?;
-        let _ = writeln!(md, "![{0}](trajectories-{0}.png)\n", course.name);
+        crate::plot::trajectory(&out.join(format!("trajectories-{dir}")), &format!("{}, a heading every {period_s} s: each strategy's best run", course.name), course, &paths)?;
+        let _ = writeln!(md, "![{dir}](trajectories-{dir}.png)\n");
     }
-    md.push_str("Every run: `runs/<strategy>/seed<k>/` (its training logs, `learning_curve.png`, and `validate/<course>/` with `validation.json`, `trajectory.csv`, `trajectory.png`). All numbers: `results.csv`.\n");
+    md.push_str("Every run: `runs/<strategy>/seed<k>/` (its training logs, `learning_curve.png`, and `validate/<course>-<period>s/` with `validation.json`, `trajectory.csv`, `trajectory.png`). All numbers: `results.csv`.\n");
     std::fs::write(out.join("summary.md"), md).context("writing summary.md")?;
     Ok(())
 }

@@ -45,8 +45,8 @@ enum Command {
         /// Output folder (default: runs/experiment-<name>[-quick]).
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Only redraw the report from the runs finished so far; train and validate nothing
-        /// (safe while the experiment runs).
+        /// Only redraw the report from the runs finished so far (validating those not yet
+        /// validated); train nothing. Safe while the experiment runs.
         #[arg(long)]
         report: bool,
     },
@@ -239,9 +239,9 @@ fn experiment(path: &std::path::Path, quick: bool, out: Option<PathBuf>, report:
     let (config, base_dir) = quaid_learner::experiment::ExperimentConfig::load(path)?;
     let out = out.unwrap_or_else(|| PathBuf::from(format!("runs/experiment-{}{}", config.name, if quick { "-quick" } else { "" })));
     if report {
-        let done = quaid_learner::experiment::report_only(&config, &out, quick)?;
+        let done = quaid_learner::experiment::report_only(&config, &base_dir, &out, quick)?;
         let seeds = if quick { config.quick.seeds.len() } else { config.seeds.len() };
-        println!("{} of {} runs finished and validated; the report: {}", done.len(), config.strategies.len() * seeds, out.join("summary.md").display());
+        println!("{} of {} runs finished (and validated); the report: {}", done.len(), config.strategies.len() * seeds, out.join("summary.md").display());
         return Ok(());
     }
     let seeds = if quick { config.quick.seeds.len() } else { config.seeds.len() };

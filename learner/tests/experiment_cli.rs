@@ -26,7 +26,7 @@ fn the_quick_experiment_writes_every_artefact_and_continues_where_it_stopped() {
     let out_s = out.to_str().unwrap();
     quaid(&["experiment", "--quick", "--out", out_s]);
     let strategies = ["yaw", "uniform", "normal", "uniform_then_normal", "curriculum", "alternating"];
-    let courses = ["line", "quasi_circle", "figure_eight"];
+    let courses = ["line-5s", "line-1s", "quasi_circle-5s", "quasi_circle-1s", "figure_eight-5s", "figure_eight-1s"];
     for f in ["summary.md", "results.csv", "experiment.toml", "learning_curves.svg", "learning_curves.png"] {
         non_empty(&out.join(f));
     }
@@ -49,7 +49,7 @@ fn the_quick_experiment_writes_every_artefact_and_continues_where_it_stopped() {
     let results = std::fs::read_to_string(out.join("results.csv")).unwrap();
     assert_eq!(results.lines().count(), 1 + strategies.len() * courses.len(), "{results}");
     for s in strategies {
-        assert!(summary.contains(&format!("| {s} | figure_eight |")), "{summary}");
+        assert!(summary.contains(&format!("| {s} | figure_eight, 1 s |")), "{summary}");
     }
 
     // Stopped here: one run cut off in training, one validation missing. The same command
@@ -60,14 +60,14 @@ fn the_quick_experiment_writes_every_artefact_and_continues_where_it_stopped() {
     let cut = out.join("runs/normal/seed0");
     std::fs::remove_file(cut.join("summary.json")).unwrap();
     let normal_tests = std::fs::read_to_string(cut.join("tests.csv")).unwrap();
-    std::fs::remove_file(out.join("runs/uniform/seed0/validate/line/validation.json")).unwrap();
-    let uniform_line = std::fs::read_to_string(out.join("runs/uniform/seed0/validate/line/trajectory.csv")).unwrap();
+    std::fs::remove_file(out.join("runs/uniform/seed0/validate/line-5s/validation.json")).unwrap();
+    let uniform_line = std::fs::read_to_string(out.join("runs/uniform/seed0/validate/line-5s/trajectory.csv")).unwrap();
     quaid(&["experiment", "--quick", "--out", out_s]);
     assert_eq!(std::fs::metadata(&kept).unwrap().modified().unwrap(), kept_time, "a finished run is not trained again");
     assert_eq!(std::fs::read(&kept).unwrap(), kept_before);
     // Retrained and revalidated from scratch, deterministically: the same results.
     assert_eq!(std::fs::read_to_string(cut.join("tests.csv")).unwrap(), normal_tests);
-    assert_eq!(std::fs::read_to_string(out.join("runs/uniform/seed0/validate/line/trajectory.csv")).unwrap(), uniform_line);
+    assert_eq!(std::fs::read_to_string(out.join("runs/uniform/seed0/validate/line-5s/trajectory.csv")).unwrap(), uniform_line);
     assert_eq!(std::fs::read_to_string(out.join("results.csv")).unwrap(), results);
     // --report redraws from what is there, training nothing: the same numbers.
     std::fs::remove_file(out.join("results.csv")).unwrap();
