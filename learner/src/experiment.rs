@@ -426,22 +426,23 @@ pub fn report(config: &ExperimentConfig, out: &Path, results: &[RunResult], quic
         }
     }
 
-    // Learning curves: each strategy's mean over its seeds, round by round (seeds share the
-    // schedule, so rounds line up; a shorter run ends the mean there).
+    // Learning curves: each strategy's mean over its seeds on a common grid of steps (test
+    // rounds fall at different steps per seed: episodes cut short by exits end sooner), each
+    // seed's value being its latest round at or before the grid point.
+    let grid_step = 5000u64.min(results.iter().flat_map(|r| r.curve.first()).map(|c| c.after_step.max(1)).min().unwrap_or(5000));
     let mean_curves: Vec<(String, Vec<TestRound>)> = strategies
         .iter()
         .map(|s| {
             let runs = runs_of(s);
-            let n = runs.iter().map(|r| r.curve.len()).min().unwrap_or(0);
-            let rounds = (0..n)
-                .map(|i| {
-                    let first = &runs[0].curve[i];
-                    let avg = |f: &dyn Fn(&TestRound) -> f64| runs.iter().map(|r| f(&r.curve[i])).sum::<f64>() / runs.len() as f64;
-                    TestRound {
-                        after_step: first.after_step,
-                        mean_return: avg(&|r| r.mean_return),
-                        metrics: first.metrics.iter().map(|(name, _)| (name.clone(), avg(&|r| metric(r, name)))).collect(),
-                    }
+            let first = runs.iter().filter_map(|r| r.curve.first()).map(|c| c.after_step).max().unwrap_or(0);
+            let last = runs.iter().filter_map(|r| r.curve.last()).map(|c| c.after_step).min().unwrap_or(0);
+            let names: Vec<String> = runs.iter().find_map(|r| r.curve.first()).map(|c| c.metrics.iter().map(|(n, _)| n.clone()).collect()).unwrap_or_default();
+            let rounds = (first.div_ceil(grid_step)..=last / grid_step)
+                .map(|k| {
+                    let at = k * grid_step;
+                    let held: Vec<&TestRound> = runs.iter().filter_map(|r| r.curve.iter().rev().find(|c| c.after_step <= at)).collect();
+                    let avg = |f: &dyn Fn(&TestRound) -> f64| held.iter().map(|r| f(r)).sum::<f64>() / held.len().max(1) as f64;
+                    TestRound { after_step: at, mean_return: avg(&|r| r.mean_return), metrics: names.iter().map(|n| (n.clone(), avg(&|r| metric(r, n)))).collect() }
                 })
                 .collect();
             (s.name.clone(), rounds)
