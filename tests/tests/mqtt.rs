@@ -569,3 +569,19 @@ fn a_flood_of_ten_thousand_bad_commands_is_counted_and_the_robot_stays_up() {
     assert_eq!(observer.offline_seen, 0);
     drop(device.stop());
 }
+
+/// A trainer whose login may not publish commands (the ACL's `observer`): the broker drops them
+/// silently, and the link says what is likely wrong instead of only "no telemetry".
+#[test]
+fn a_trainer_without_publish_rights_is_told_so() {
+    let broker = Broker::start();
+    let device = DeviceThread::start(&broker, "ro-0", twin_config(""), Clock::Lockstep);
+    let mut link = MqttLink::connect(&broker.config("observer"), "ro-0").unwrap();
+    link.wait_status(WAIT, |s| s.state == RobotState::Online).expect("the robot's status");
+    link.send(&command(1, Instant::now(), [0.0; 8])).unwrap();
+    match link.next(Duration::from_millis(500)) {
+        Err(LinkError::Refused(why)) => assert!(why.contains("login `observer`") && why.contains("quaid/ro-0/cmd"), "{why}"),
+        other => panic!("expected a refusal naming the login, got {other:?}"),
+    }
+    drop(device.stop());
+}

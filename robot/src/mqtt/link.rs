@@ -37,6 +37,8 @@ pub struct MqttLink {
     estop_seq: u64,
     epoch: Instant,
     stats: LinkStats,
+    /// The login, to name it when the robot answers none of our commands.
+    username: Option<String>,
 }
 
 impl MqttLink {
@@ -66,6 +68,7 @@ impl MqttLink {
             estop_seq: 0,
             epoch: Instant::now(),
             stats: LinkStats::default(),
+            username: broker.username.clone(),
         })
     }
 
@@ -185,6 +188,15 @@ impl Link for MqttLink {
                 return Err(match self.endpoint.connection() {
                     (false, Some(e)) => LinkError::Down(format!("not connected to the broker: {e}")),
                     _ if self.status.is_some_and(|s| s.state == RobotState::Offline) => offline(&self.robot),
+                    // Online, commanded, and never a word back: most likely the broker drops our
+                    // commands (an MQTT 3.1.1 client is not told of an ACL's refusal).
+                    _ if self.last_telemetry.is_none() && self.stats.commands_sent > 0 && self.status.is_some_and(|s| s.state == RobotState::Online) => LinkError::Refused(format!(
+                        "robot `{}` is online but answered none of {} command(s): may login `{}` publish to {}? A broker drops what its ACL forbids without telling the client",
+                        self.robot,
+                        self.stats.commands_sent,
+                        self.username.as_deref().unwrap_or("(anonymous)"),
+                        self.topics.cmd
+                    )),
                     _ => LinkError::Timeout(timeout),
                 });
             };
