@@ -289,7 +289,8 @@ fn wrong_password_is_refused_with_a_clear_error_and_the_acl_keeps_observers_off_
         for seq in 1..=5 {
             intruder.send(&command(seq, epoch, [1.0; 8])).unwrap();
         }
-        assert!(matches!(intruder.next(Duration::from_millis(500)), Err(LinkError::Timeout(_))), "no command reached the twin");
+        // Dropped by the broker; the link says the login may lack the right.
+        assert!(matches!(intruder.next(Duration::from_millis(500)), Err(LinkError::Refused(why)) if why.contains("login `observer`")), "no command reached the twin");
         let status = intruder.robot_status().expect("the observer reads the retained status");
         assert_eq!(status.commands.applied, 0);
     }
