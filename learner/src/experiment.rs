@@ -190,7 +190,7 @@ pub fn run(config: &ExperimentConfig, base_dir: &Path, out: &Path, quick: bool, 
                     bars.remove(&bar);
                     match result {
                         Ok(r) => {
-                            let done: Vec<String> = r.validations.iter().map(|v| format!("{} {}", v.course.name, if v.completed { "completed" } else { "not completed" })).collect();
+                            let done: Vec<String> = r.validations.iter().map(|v| format!("{} at {} s {}", v.course.name, v.follow.period_s, if v.completed { "completed" } else { "not completed" })).collect();
                             say(&bars, format!("{}/seed{seed}: best test return {:.1} after step {}; {}", strategy.name, r.best.mean_return, r.best.after_step, done.join(", ")));
                             results.lock().expect("results").push(r);
                         }
