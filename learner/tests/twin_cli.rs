@@ -26,6 +26,24 @@ fn spawn_twin(broker: &Broker, robot: &str) -> Child {
     child
 }
 
+/// Starts `quaid train --quiet` with `run` (TOML) and an MQTT `[link]` to `robot` on `broker`,
+/// its run into `dir/run`.
+fn spawn_trainer(broker: &Broker, robot: &str, run: &str, dir: &std::path::Path) -> Child {
+    let config = dir.join("train.toml");
+    let link = format!("[link]\nkind = \"mqtt\"\nbroker = \"{}\"\nrobot = \"{robot}\"\nusername = \"trainer\"\npassword_env = \"QUAID_TEST_PW\"\n", broker.url());
+    std::fs::write(&config, format!("{run}{link}")).unwrap();
+    Command::new(env!("CARGO_BIN_EXE_quaid"))
+        .args(["train", "--quiet", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(dir.join("run"))
+        .env("QUAID_TEST_PW", password("trainer"))
+        .stderr(Stdio::null())
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("quaid train starts")
+}
+
 #[test]
 fn the_twin_binary_streams_what_the_in_process_twin_does_and_its_last_will_says_offline() {
     let broker = Broker::start();
@@ -111,20 +129,8 @@ fn killing_the_training_process_trips_the_twins_watchdog_and_nothing_late_is_app
     let dir = std::env::temp_dir().join(format!("quaid-kill-{}", std::process::id()));
     std::fs::remove_dir_all(&dir).ok();
     std::fs::create_dir_all(&dir).unwrap();
-    let config = dir.join("robot.toml");
-    let link = format!("[link]\nkind = \"mqtt\"\nbroker = \"{}\"\nrobot = \"{robot}\"\nusername = \"trainer\"\npassword_env = \"QUAID_TEST_PW\"\n", broker.url());
-    std::fs::write(&config, format!("[run]\nepisode_steps = 100\n{link}")).unwrap();
     // The real trainer, on the real-time twin through Mosquitto, as it would drive the hardware.
-    let mut trainer = Command::new(env!("CARGO_BIN_EXE_quaid"))
-        .args(["train", "--quiet", "--config"])
-        .arg(&config)
-        .arg("--out")
-        .arg(dir.join("run"))
-        .env("QUAID_TEST_PW", password("trainer"))
-        .stderr(Stdio::null())
-        .stdout(Stdio::null())
-        .spawn()
-        .expect("quaid train starts");
+    let mut trainer = spawn_trainer(&broker, robot, "[run]\nepisode_steps = 100\n", &dir);
     let mut observer = Observer::connect(&broker.config("observer"), robot, "test-kill");
     let running = observer.status_until(Duration::from_secs(20), |s| s.commands.applied >= 20);
     assert_eq!(running.watchdog, WatchdogState::Ok);
@@ -219,9 +225,9 @@ fn rss_kib(pid: u32) -> u64 {
     status.lines().find_map(|l| l.strip_prefix("VmRSS:")).and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok()).expect("VmRSS")
 }
 
-/// A scaled soak: `quaid train` driving `quaid twin` through Mosquitto for 40 s (a full replay
-/// buffer after the first seconds). Neither process's memory grows by 10 % or more between 10 s
-/// and 40 s. (Longer runs: RELIABILITY.md.)
+/// A scaled soak: `quaid train` driving `quaid twin` through Mosquitto. Neither process's memory
+/// grows by 10 % or more over the 30 s after the replay buffer is full and updates have begun.
+/// (Longer runs: RELIABILITY.md.)
 #[test]
 fn a_soak_through_mosquitto_holds_both_processes_memory_steady() {
     let broker = Broker::start();
@@ -230,21 +236,17 @@ fn a_soak_through_mosquitto_holds_both_processes_memory_steady() {
     let dir = std::env::temp_dir().join(format!("quaid-soak-{}", std::process::id()));
     std::fs::remove_dir_all(&dir).ok();
     std::fs::create_dir_all(&dir).unwrap();
-    let config = dir.join("soak.toml");
-    let link = format!("[link]\nkind = \"mqtt\"\nbroker = \"{}\"\nrobot = \"{robot}\"\nusername = \"trainer\"\npassword_env = \"QUAID_TEST_PW\"\n", broker.url());
     let run = "[run]\nepisode_steps = 200\nwarmup_steps = 500\nreplay_capacity = 2000\ntest_every = 10\n[td3]\nhidden = [32, 32]\nbatch_size = 32\n[encoder]\nhidden = 8\n";
-    std::fs::write(&config, format!("{run}{link}")).unwrap();
-    let mut trainer = Command::new(env!("CARGO_BIN_EXE_quaid"))
-        .args(["train", "--quiet", "--config"])
-        .arg(&config)
-        .arg("--out")
-        .arg(dir.join("run"))
-        .env("QUAID_TEST_PW", password("trainer"))
-        .stderr(Stdio::null())
-        .stdout(Stdio::null())
-        .spawn()
-        .expect("quaid train starts");
-    std::thread::sleep(Duration::from_secs(10));
+    let mut trainer = spawn_trainer(&broker, robot, run, &dir);
+    // Measured from when the replay buffer is full and updates, test rounds and a periodic
+    // checkpoint (5000 steps) have all run once — 30 training episodes, 6000 steps — whatever
+    // the machine's load.
+    let rows = || std::fs::read_to_string(dir.join("run/episodes.csv")).map_or(0, |t| t.lines().filter(|l| l.starts_with("train")).count());
+    let deadline = Instant::now() + Duration::from_secs(90);
+    while rows() < 30 {
+        assert!(Instant::now() < deadline, "the soak did not get going: {} episodes in 90 s", rows());
+        std::thread::sleep(Duration::from_millis(100));
+    }
     let early = (rss_kib(trainer.id()), rss_kib(twin.id()));
     std::thread::sleep(Duration::from_secs(30));
     let late = (rss_kib(trainer.id()), rss_kib(twin.id()));

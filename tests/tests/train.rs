@@ -407,16 +407,8 @@ fn a_shipped_policy_follows_the_line_and_the_quasi_circle() {
     // the paper's 5 s carries this robot off the platform between headings).
     for (name, period_s, max_xt) in [("line", 5.0, 0.35), ("quasi_circle", 1.0, 0.45)] {
         let course = Course::load(name).unwrap();
-        let mut twin = quaid_learner::twin::twin_config(&config).unwrap();
-        twin.seed = 1000;
-        let (start, yaw) = course.start();
-        twin.platform.start_m = [start[0] as f32, start[1] as f32];
-        twin.platform.start_yaw_rad = yaw as f32;
-        let link = open_link(&config.link, twin).unwrap();
-        let mut env = RobotEnv::new(link, &config, &quaid_learner::twin::robot_config(&config).unwrap(), Duration::from_secs(2)).unwrap();
-        let (encoder, actor, device) = quaid_learner::eval::load_policy(&config, &env, &dir).unwrap();
         let follow = FollowConfig { period_s, ..Default::default() };
-        let v = quaid_learner::validate::follow(&mut env, &encoder, &mut quaid_learner::eval::Policy(&actor, &device), course.clone(), follow, 60.0, 0.0).unwrap();
+        let v = quaid_learner::experiment::validate_policy(&config, &dir, &course, &follow, 60.0, 1000, 0.0).unwrap();
         assert!(v.completed, "{name}: {v:?}");
         assert_eq!((v.waypoints_reached, v.interventions), (course.waypoints.len() - 1, 0), "{name}");
         assert!(v.cross_track_max_m <= max_xt, "{name}: {} m off the course", v.cross_track_max_m);
@@ -444,17 +436,7 @@ fn a_scripted_steering_walker_follows_every_course() {
     // figure eight 125.0 s, 0.09 m; no interventions.
     for (name, max_s) in [("line", 40.0), ("quasi_circle", 100.0), ("figure_eight", 170.0)] {
         let course = Course::load(name).unwrap();
-        let mut twin = quaid_learner::twin::twin_config(&config).unwrap();
-        twin.seed = 1000;
-        let (start, yaw) = course.start();
-        twin.platform.start_m = [start[0] as f32, start[1] as f32];
-        twin.platform.start_yaw_rad = yaw as f32;
-        let link = open_link(&config.link, twin).unwrap();
-        let mut env = RobotEnv::new(link, &config, &quaid_learner::twin::robot_config(&config).unwrap(), Duration::from_secs(2)).unwrap();
-        let device = config.run.backend.device().unwrap();
-        let encoder = config.encoder.init(quaid_learner::Environment::obs_dim(&env), 0, &device);
-        let mut walker = quaid_learner::validate::SteeringWalker::new(&config).unwrap();
-        let v = quaid_learner::validate::follow(&mut env, &encoder, &mut walker, course.clone(), FollowConfig::default(), 180.0, 0.0).unwrap();
+        let v = quaid_learner::experiment::validate_walker(&config, &course, &FollowConfig::default(), 180.0, 1000, 0.0).unwrap();
         assert!(v.completed, "{name}: {:?}", v.stopped);
         assert_eq!((v.waypoints_reached, v.interventions), (course.waypoints.len() - 1, 0), "{name}");
         assert!(v.cross_track_max_m <= 0.15, "{name}: {} m off the course", v.cross_track_max_m);
