@@ -27,6 +27,25 @@ const CHECKSUMS: &str = "checksums.json";
 /// Saves `td3` (networks, targets) and the frozen `encoder` into `dir` — the encoder's file
 /// moved from `encoder_file` instead, if given (the learner thread's case).
 pub(crate) fn save_checkpoint(td3: &Td3, encoder: &GruEncoder, dir: &Path, step: u64, round: Option<&TestRound>, encoder_file: Option<&Path>) -> Result<()> {
+    write_checkpoint(dir, |tmp| {
+        td3.save(tmp)?;
+        match encoder_file {
+            Some(file) => std::fs::rename(file, tmp.join("encoder.bpk")).with_context(|| format!("moving the encoder into {}", tmp.display()))?,
+            None => encoder.save(&tmp.join("encoder.bpk"))?,
+        }
+        write_meta(tmp, step, td3.updates(), encoder.hidden(), round)
+    })
+}
+
+/// `meta.json`: what a checkpoint says about itself.
+pub(crate) fn write_meta(dir: &Path, step: u64, updates: u64, encoder_hidden: usize, round: Option<&TestRound>) -> Result<()> {
+    let meta = CheckpointMeta { step, updates, encoder_hidden, test: round };
+    Ok(std::fs::write(dir.join("meta.json"), serde_json::to_string_pretty(&meta)?)?)
+}
+
+/// Makes the checkpoint `dir`: `fill` writes its files into a temporary folder, which is then
+/// checksummed, synced and swapped in (the one it replaces kept as `.prev`).
+pub(crate) fn write_checkpoint(dir: &Path, fill: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
     let tmp = dir.with_extension("tmp");
     if let Some(parent) = dir.parent() {
         std::fs::create_dir_all(parent)?;
@@ -35,13 +54,7 @@ pub(crate) fn save_checkpoint(td3: &Td3, encoder: &GruEncoder, dir: &Path, step:
         std::fs::remove_dir_all(&tmp)?;
     }
     std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    td3.save(&tmp)?;
-    match encoder_file {
-        Some(file) => std::fs::rename(file, tmp.join("encoder.bpk")).with_context(|| format!("moving the encoder into {}", tmp.display()))?,
-        None => encoder.save(&tmp.join("encoder.bpk"))?,
-    }
-    let meta = CheckpointMeta { step, updates: td3.updates(), encoder_hidden: encoder.hidden(), test: round };
-    std::fs::write(tmp.join("meta.json"), serde_json::to_string_pretty(&meta)?)?;
+    fill(&tmp)?;
     let sums = checksums(&tmp)?;
     std::fs::write(tmp.join(CHECKSUMS), serde_json::to_string_pretty(&sums)?)?;
     for name in sums.keys().map(String::as_str).chain([CHECKSUMS]) {

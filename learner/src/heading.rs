@@ -20,6 +20,15 @@ impl HeadingReset {
         Self { config, episodes: 0 }
     }
 
+    /// Training episodes drawn for so far (the alternating strategy's clock).
+    pub fn episodes(&self) -> u64 {
+        self.episodes
+    }
+
+    pub fn set_episodes(&mut self, episodes: u64) {
+        self.episodes = episodes;
+    }
+
     /// The offset for the next training episode, given how many training steps have been taken.
     pub fn draw(&mut self, steps: u64, rng: &mut impl Rng) -> f64 {
         let c = &self.config;

@@ -17,26 +17,54 @@ use rand::SeedableRng;
 use crate::checkpoint::save_checkpoint;
 use crate::config::TrainConfig;
 use crate::episode::TestRound;
-use crate::replay::Replay;
+use crate::replay::{LogMark, Replay};
 
 pub(crate) struct SyncLearner {
     td3: Td3,
     replay: Replay,
     rng: ChaCha8Rng,
     credit: f64,
+    /// Transitions received (the learner service's clock for warm-up and updates_per_step).
+    received: u64,
     log: Box<dyn Write + Send>,
     config: TrainConfig,
+}
+
+/// Where a learner stands beside its networks, for resuming ([`SyncLearner::save_training`]).
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub(crate) struct LearnerState {
+    pub(crate) rng: ChaCha8Rng,
+    pub(crate) credit: f64,
+    pub(crate) received: u64,
+    /// Updates made: also the rows of `updates.csv` the checkpoint covers.
+    pub(crate) updates: u64,
+    pub(crate) replay: Option<LogMark>,
 }
 
 impl SyncLearner {
     /// A learner that logs its updates to `log` (`updates.csv`).
     pub(crate) fn new(td3: Td3, replay: Replay, rng: ChaCha8Rng, log: Box<dyn Write + Send>, config: TrainConfig) -> Self {
-        Self { td3, replay, rng, credit: 0.0, log, config }
+        Self { td3, replay, rng, credit: 0.0, received: 0, log, config }
+    }
+
+    /// A learner going on from `state` (`td3` and `replay` restored already).
+    pub(crate) fn resumed(td3: Td3, replay: Replay, state: LearnerState, log: Box<dyn Write + Send>, config: TrainConfig) -> Self {
+        Self { td3, replay, rng: state.rng, credit: state.credit, received: state.received, log, config }
+    }
+
+    /// Writes the networks, optimizers and update count into `dir`, syncs the replay log and
+    /// `updates.csv`; returns the rest of where the learner stands.
+    fn save_training(&mut self, dir: &Path) -> Result<LearnerState> {
+        self.log.flush()?;
+        self.td3.save_training(dir)?;
+        let replay = self.replay.sync_log()?;
+        Ok(LearnerState { rng: self.rng.clone(), credit: self.credit, received: self.received, updates: self.td3.updates(), replay })
     }
 
     /// Stores a transition and runs the updates it has earned.
     fn observe(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool, step: u64) -> Result<()> {
         self.replay.push(s, a, r, s2, done);
+        self.received += 1;
         if step < self.config.run.warmup_steps as u64 || self.replay.len() < self.config.td3.batch_size {
             return Ok(());
         }
@@ -66,6 +94,7 @@ impl SyncLearner {
 enum ToLearner {
     Transition { s: Vec<f32>, a: Vec<f32>, r: f32, s2: Vec<f32>, done: bool },
     Save { dir: PathBuf, encoder_path: PathBuf, step: u64, round: Option<TestRound>, reply: SyncSender<Result<()>> },
+    SaveTraining { dir: PathBuf, reply: SyncSender<Result<LearnerState>> },
     Stop,
 }
 
@@ -137,6 +166,14 @@ impl LearnerService {
         let (reply, answer) = sync_channel(1);
         let save = ToLearner::Save { dir: dir.to_path_buf(), encoder_path, step, round: round.cloned(), reply };
         self.tx.send(save).map_err(|_| self.join_error())?;
+        answer.recv().map_err(|_| self.join_error())?
+    }
+
+    /// Saves everything a resumed run needs of the learner into `dir`, in order with the
+    /// transitions sent before.
+    pub(crate) fn save_training(&mut self, dir: &Path) -> Result<LearnerState> {
+        let (reply, answer) = sync_channel(1);
+        self.tx.send(ToLearner::SaveTraining { dir: dir.to_path_buf(), reply }).map_err(|_| self.join_error())?;
         answer.recv().map_err(|_| self.join_error())?
     }
 
@@ -219,6 +256,14 @@ impl Learner {
         }
     }
 
+    /// Writes what a resumed run needs of the learner into `dir` (a checkpoint being made).
+    pub(crate) fn save_training(&mut self, dir: &Path) -> Result<LearnerState> {
+        match self {
+            Learner::Sync(l) => l.save_training(dir),
+            Learner::Concurrent { service, .. } => service.save_training(dir),
+        }
+    }
+
     /// Stops the learner; returns (updates made, transitions in the replay buffer).
     pub(crate) fn finish(self) -> Result<(u64, u64)> {
         match self {
@@ -231,16 +276,19 @@ impl Learner {
 fn learner_thread(mut l: SyncLearner, rx: Receiver<ToLearner>, board: Board) -> Result<(u64, u64)> {
     let batch = l.config.td3.batch_size;
     let warmup = l.config.run.warmup_steps as u64;
-    let (mut received, mut version) = (0u64, 0u64);
+    let mut version = 0u64;
     // Handles one message; false: stop.
-    let handle = |msg: ToLearner, l: &mut SyncLearner, received: &mut u64| -> bool {
+    let handle = |msg: ToLearner, l: &mut SyncLearner| -> bool {
         match msg {
             ToLearner::Transition { s, a, r, s2, done } => {
                 l.replay.push(&s, &a, r, &s2, done);
-                *received += 1;
-                if *received >= warmup && l.replay.len() >= batch {
+                l.received += 1;
+                if l.received >= warmup && l.replay.len() >= batch {
                     l.credit += l.config.run.updates_per_step;
                 }
+            }
+            ToLearner::SaveTraining { dir, reply } => {
+                let _ = reply.send(l.save_training(&dir));
             }
             ToLearner::Save { dir, encoder_path, step, round, reply } => {
                 // Plain TD3 (encoder.hidden = 0) has no encoder file to move.
@@ -267,11 +315,11 @@ fn learner_thread(mut l: SyncLearner, rx: Receiver<ToLearner>, board: Board) -> 
                     Err(_) => return finish_thread(l),
                 }
             };
-            if !handle(msg, &mut l, &mut received) {
+            if !handle(msg, &mut l) {
                 return finish_thread(l);
             }
         }
-        let stats = l.update(received)?;
+        let stats = l.update(l.received)?;
         if stats.actor_loss.is_some() {
             version += 1;
             if let Ok(mut shared) = board.lock() {

@@ -30,4 +30,4 @@ pub use env::{Environment, RobotEnv};
 pub use episode::{EpisodeRecord, TestRound};
 pub use eval::{Evaluation, evaluate};
 pub use learner::{LearnerService, PolicySnapshots, TransitionSender};
-pub use train::{RunSummary, TrainOptions, train};
+pub use train::{RunSummary, TrainOptions, resume, train};

@@ -52,6 +52,39 @@ pub(crate) fn csv(dir: &Path, name: &str, header: &str) -> Result<BufWriter<File
     Ok(w)
 }
 
+/// How much of a log a resumable checkpoint covers.
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum Covered {
+    Bytes(u64),
+    /// Lines, the header included.
+    Lines(u64),
+}
+
+/// Reopens the log `dir/name` of a resumed run to append, first cutting what was written after
+/// the checkpoint (rows of a run that was killed, and a cut-off last line).
+pub(crate) fn csv_resumed(dir: &Path, name: &str, covered: Covered) -> Result<BufWriter<File>> {
+    let path = dir.join(name);
+    let file = std::fs::OpenOptions::new().read(true).write(true).open(&path).with_context(|| format!("opening {} to go on with it", path.display()))?;
+    let len = file.metadata()?.len();
+    let keep = match covered {
+        Covered::Bytes(b) => b,
+        Covered::Lines(n) => {
+            let text = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+            let ends: Vec<usize> = text.iter().enumerate().filter(|(_, b)| **b == b'\n').map(|(i, _)| i + 1).take(n as usize).collect();
+            match (n, ends.last()) {
+                (0, _) => 0,
+                (_, Some(&end)) if ends.len() as u64 == n => end as u64,
+                _ => anyhow::bail!("{} holds {} complete lines, the checkpoint covers {n}: it was cut or damaged", path.display(), ends.len()),
+            }
+        }
+    };
+    anyhow::ensure!(len >= keep, "{} holds {len} bytes, the checkpoint covers {keep}: it was cut or damaged", path.display());
+    file.set_len(keep).with_context(|| format!("cutting {} back to the checkpoint", path.display()))?;
+    let mut file = file;
+    std::io::Seek::seek(&mut file, std::io::SeekFrom::Start(keep))?;
+    Ok(BufWriter::new(file))
+}
+
 pub(crate) fn write_episode(w: &mut BufWriter<File>, r: &EpisodeRecord) -> Result<()> {
     let metrics: Vec<String> = r.metrics.iter().map(|m| format!("{m:.6}")).collect();
     let offset = if r.heading_offset_deg.is_finite() { format!("{:.3}", r.heading_offset_deg) } else { String::new() };

@@ -83,6 +83,10 @@ struct TrainArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Continue the stopped, killed or finished run in this directory from its resumable
+    /// checkpoint, with its own configuration (--steps: the new total).
+    #[arg(long, conflicts_with_all = ["config", "seed", "out"])]
+    resume: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -385,30 +389,46 @@ fn describe(r: &quaid_learner::TestRound) -> String {
 }
 
 fn train(args: TrainArgs) -> Result<()> {
-    let mut config = match &args.config {
-        Some(path) => TrainConfig::load(path)?,
-        None => TrainConfig::default(),
-    };
-    if let Some(seed) = args.seed {
-        config.seed = seed;
-    }
     anyhow::ensure!(args.steps != Some(0), "--steps must be at least 1 (nothing was created)");
-    let name = args.config.as_ref().and_then(|p| p.file_stem()).map_or("default".into(), |s| s.to_string_lossy().into_owned());
-    let out = args.out.unwrap_or_else(|| PathBuf::from(format!("runs/{name}-seed{}", config.seed)));
-    anyhow::ensure!(!out.join("config.toml").exists(), "{} already holds a run; choose another --out (nothing was overwritten)", out.display());
+    let (mut config, out) = match &args.resume {
+        Some(dir) => {
+            let saved = dir.join("config.toml");
+            anyhow::ensure!(saved.is_file(), "{} holds no run to resume (no config.toml)", dir.display());
+            (TrainConfig::load(&saved)?, dir.clone())
+        }
+        None => {
+            let mut config = match &args.config {
+                Some(path) => TrainConfig::load(path)?,
+                None => TrainConfig::default(),
+            };
+            if let Some(seed) = args.seed {
+                config.seed = seed;
+            }
+            let name = args.config.as_ref().and_then(|p| p.file_stem()).map_or("default".into(), |s| s.to_string_lossy().into_owned());
+            let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("runs/{name}-seed{}", config.seed)));
+            anyhow::ensure!(!out.join("config.toml").exists(), "{} already holds a run; choose another --out, or go on with it: --resume {} (nothing was overwritten)", out.display(), out.display());
+            (config, out)
+        }
+    };
     // The run saves the twin's resolved settings, not just the file's overrides.
     let twin = twin_config(&config)?;
     config.twin = toml::Table::try_from(&twin).context("re-encoding the twin configuration")?;
     let link = open_link(&config, twin).context("opening the link to the robot")?;
     let mut env = RobotEnv::new(link, &config, &robot_config(&config)?, config.link.telemetry_timeout())?;
-    let steps = args.steps.unwrap_or(config.total_steps());
     let on = match config.link.kind {
         LinkKind::InProcess => "the in-process twin".to_string(),
         LinkKind::Mqtt => format!("robot `{}` via {}", config.link.robot, config.link.broker),
     };
-    eprintln!("training {steps} steps on {on} ({:?} schedule, {:?} heading resets) into {}", config.run.schedule, config.heading.strategy, out.display());
     let stop = stop_on_signals()?;
-    let summary = quaid_learner::train(&config, &mut env, &out, &TrainOptions { steps: args.steps, progress: !args.quiet, stop: Some(stop), ..Default::default() })?;
+    let options = TrainOptions { steps: args.steps, progress: !args.quiet, stop: Some(stop), ..Default::default() };
+    let summary = if args.resume.is_some() {
+        eprintln!("resuming {} on {on} ({:?} schedule, {:?} heading resets)", out.display(), config.run.schedule, config.heading.strategy);
+        quaid_learner::resume(&config, &mut env, &out, &options)?
+    } else {
+        let steps = args.steps.unwrap_or(config.total_steps());
+        eprintln!("training {steps} steps on {on} ({:?} schedule, {:?} heading resets) into {}", config.run.schedule, config.heading.strategy, out.display());
+        quaid_learner::train(&config, &mut env, &out, &options)?
+    };
     println!(
         "{}, {}, {} in {:.0} s ({:.0} steps/s)",
         count(summary.steps, "step"),

@@ -6,6 +6,8 @@
 //! the actor and the critics see.
 
 
+use std::fs::File;
+use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -15,13 +17,14 @@ use quaid_models::Td3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::config::{Schedule, TrainConfig};
 use crate::env::{EpisodeKind, Environment};
 use crate::episode::{Agent, TestRound, run_episode, test_round};
-use crate::learner::{Learner, SyncLearner};
-use crate::logs::{csv, learning_curve, write_episode, write_row};
+use crate::checkpoint::{write_checkpoint, write_meta};
+use crate::learner::{Learner, LearnerState, SyncLearner};
+use crate::logs::{Covered, csv, csv_resumed, learning_curve, write_episode, write_row};
 use crate::replay::Replay;
 
 /// Overrides from the command line.
@@ -35,8 +38,8 @@ pub struct TrainOptions {
     /// prefix names the run. Test rounds are printed only where bars are not drawn (a log).
     pub bar: Option<ProgressBar>,
     /// Set (by a signal handler) to stop at the next step: the run ends as after a link
-    /// failure — networks saved in `checkpoints/interrupted/`, `summary.json` written — with
-    /// [`crate::LearnerError::Stopped`].
+    /// failure — a resumable checkpoint in `checkpoints/resume/`, `summary.json` written —
+    /// with [`crate::LearnerError::Stopped`].
     pub stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
 
@@ -57,57 +60,158 @@ pub struct RunSummary {
     pub error: Option<String>,
 }
 
+/// Where a run stands between two episodes: `trainer.json` of its resumable checkpoint.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct Progress {
+    total: u64,
+    step: u64,
+    episode: usize,
+    /// The exploration stream (warm-up actions and noise).
+    rng: ChaCha8Rng,
+    best: Option<TestRound>,
+    last: Option<TestRound>,
+    curve: Vec<TestRound>,
+    interventions: f64,
+    learner: LearnerState,
+    /// Bytes of `episodes.csv` and `tests.csv` the checkpoint covers (`updates.csv`: one row
+    /// per update).
+    episodes_csv_bytes: u64,
+    tests_csv_bytes: u64,
+    /// Wall time of the run before, seconds.
+    wall_s: f64,
+}
+
+/// The resumable checkpoint of a run, under its directory.
+pub const RESUME_DIR: &str = "checkpoints/resume";
+/// Every transition stored, in order (`crate::replay`).
+pub const REPLAY_LOG: &str = "replay.log";
+const UPDATES_HEADER: &str = "update,step,critic_loss,actor_loss,q_mean";
+
 /// Trains on `env` and writes the run into `out`: `config.toml`, `episodes.csv`, `updates.csv`,
-/// `tests.csv`, `checkpoints/{best,latest}/`, `summary.json`.
+/// `tests.csv`, `replay.log`, `checkpoints/{best,latest,resume}/`, `summary.json`.
 pub fn train(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &TrainOptions) -> Result<RunSummary> {
     std::fs::create_dir_all(out).with_context(|| format!("creating the run directory {}", out.display()))?;
     std::fs::write(out.join("config.toml"), toml::to_string(&config.for_saving())?).context("saving the resolved configuration")?;
+    run(config, env, out, options, None)
+}
+
+/// Continues the run in `out` from its resumable checkpoint (`checkpoints/resume`, or the one
+/// before it where that one is damaged): networks and targets, optimizers, replay, every random
+/// stream, counters, heading strategy, the environment (on the in-process twin, the robot's
+/// whole physical state too), logs cut back to the checkpoint and appended to. `config` is the
+/// run's own (`out/config.toml`); `options.steps`, if given, is the new total. With the
+/// in-process twin and the sync schedule the run goes on bit for bit as if never stopped.
+/// A run stopped before its first resumable checkpoint starts over.
+pub fn resume(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &TrainOptions) -> Result<RunSummary> {
+    let resume_dir = out.join(RESUME_DIR);
+    if !resume_dir.exists() && !crate::checkpoint::previous(&resume_dir).exists() {
+        eprintln!("{} stopped before its first resumable checkpoint: starting it over", out.display());
+        return run(config, env, out, options, None);
+    }
+    let dir = crate::checkpoint::verified(&resume_dir).with_context(|| format!("{} cannot be resumed", out.display()))?;
+    let path = dir.join("trainer.json");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let progress: Progress = serde_json::from_str(&text).with_context(|| format!("{} does not parse", path.display()))?;
+    eprintln!("resuming {} at step {} (episode {}) from {}", out.display(), progress.step, progress.episode, dir.display());
+    run(config, env, out, options, Some((dir, progress)))
+}
+
+fn run(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &TrainOptions, resumed: Option<(PathBuf, Progress)>) -> Result<RunSummary> {
     let device = config.run.backend.device()?;
     let (obs_dim, act_dim) = (env.obs_dim(), env.act_dim());
     let encoder = config.encoder.init(obs_dim, config.seed ^ 0x6e7c_0de7, &device);
     let state_dim = obs_dim + encoder.hidden();
-    let td3 = Td3::new(config.td3.clone(), state_dim, act_dim, config.seed, &device);
-    let updates_csv = csv(out, "updates.csv", "update,step,critic_loss,actor_loss,q_mean")?;
-    let replay = Replay::new(config.run.replay_capacity, state_dim, act_dim);
-    let sync = SyncLearner::new(td3, replay, ChaCha8Rng::seed_from_u64(config.seed ^ 0x5a_4d1e), Box::new(updates_csv), config.clone());
+    let mut td3 = Td3::new(config.td3.clone(), state_dim, act_dim, config.seed, &device);
+    let mut replay = Replay::new(config.run.replay_capacity, state_dim, act_dim);
+    let metric_names: Vec<&str> = env.metrics().iter().map(|(n, _)| *n).collect();
+    let header = format!("kind,episode,start_step,steps,return,{},heading_offset_deg", metric_names.join(","));
+    let tests_header = format!("after_step,mean_return,{}", metric_names.join(","));
+    let (sync, mut episodes_csv, mut tests_csv, mut p) = match resumed {
+        None => {
+            replay.log_to(&out.join(REPLAY_LOG))?;
+            let updates_csv = csv(out, "updates.csv", UPDATES_HEADER)?;
+            let rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x5a_4d1e);
+            let sync = SyncLearner::new(td3, replay, rng, Box::new(updates_csv), config.clone());
+            let progress = Progress {
+                total: config.total_steps(),
+                step: 0,
+                episode: 0,
+                rng: ChaCha8Rng::seed_from_u64(config.seed ^ 0xe7_910e),
+                best: None,
+                last: None,
+                curve: Vec::new(),
+                interventions: 0.0,
+                learner: LearnerState { rng: ChaCha8Rng::seed_from_u64(0), credit: 0.0, received: 0, updates: 0, replay: None },
+                episodes_csv_bytes: 0,
+                tests_csv_bytes: 0,
+                wall_s: 0.0,
+            };
+            (sync, csv(out, "episodes.csv", &header)?, csv(out, "tests.csv", &tests_header)?, progress)
+        }
+        Some((dir, progress)) => {
+            let from = |what: &str| format!("resuming from {}: {what}", dir.display());
+            td3.load_training(&dir).with_context(|| from("the networks"))?;
+            let mark = progress.learner.replay.with_context(|| from("the checkpoint has no replay log mark"))?;
+            replay.resume_log(&out.join(REPLAY_LOG), mark).with_context(|| from("the replay buffer"))?;
+            let env_path = dir.join("env.bin");
+            env.load_state(&std::fs::read(&env_path).with_context(|| format!("reading {}", env_path.display()))?).with_context(|| from("the environment"))?;
+            let updates_csv = csv_resumed(out, "updates.csv", Covered::Lines(progress.learner.updates + 1))?;
+            let sync = SyncLearner::resumed(td3, replay, progress.learner.clone(), Box::new(updates_csv), config.clone());
+            let episodes = csv_resumed(out, "episodes.csv", Covered::Bytes(progress.episodes_csv_bytes))?;
+            let tests = csv_resumed(out, "tests.csv", Covered::Bytes(progress.tests_csv_bytes))?;
+            (sync, episodes, tests, progress)
+        }
+    };
     let mut learner = match config.run.schedule {
         Schedule::Sync => Learner::Sync(sync),
         Schedule::Concurrent => Learner::concurrent(sync),
     };
-    let metric_names: Vec<&str> = env.metrics().iter().map(|(n, _)| *n).collect();
-    let header = format!("kind,episode,start_step,steps,return,{},heading_offset_deg", metric_names.join(","));
-    let mut episodes_csv = csv(out, "episodes.csv", &header)?;
-    let mut tests_csv = csv(out, "tests.csv", &format!("after_step,mean_return,{}", metric_names.join(",")))?;
-
-    let total = options.steps.unwrap_or(config.total_steps());
+    let total = options.steps.unwrap_or(p.total);
+    p.total = total;
     let bar = match &options.bar {
         Some(bar) => bar.clone(),
         None if options.progress => ProgressBar::new(total),
         None => ProgressBar::hidden(),
     };
     bar.set_length(total);
+    bar.set_position(p.step);
     bar.set_style(ProgressStyle::with_template("{prefix}{elapsed_precise} [{bar:30}] {pos}/{len} steps ({per_sec}, eta {eta}) {msg}").expect("template").progress_chars("=> "));
-    let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0xe7_910e);
     let noise = Normal::new(0.0, config.run.exploration_noise.max(1e-12)).expect("finite σ");
     let began = Instant::now();
-    let (mut step, mut episode) = (0u64, 0usize);
-    let (mut best, mut last): (Option<TestRound>, Option<TestRound>) = (None, None);
-    let mut interventions = 0.0;
+    let first_step = p.step;
     let intervention_col = metric_names.iter().position(|n| *n == "interventions");
-    let mut curve: Vec<TestRound> = Vec::new();
+    // Saves where the run stands into `checkpoints/resume` (between episodes, or where it
+    // stopped); false where the environment cannot be saved.
+    let save_resumable = |p: &Progress, learner: &mut Learner, env: &dyn Environment, episodes: &mut BufWriter<File>, tests: &mut BufWriter<File>| -> Result<bool> {
+        let Some(env_state) = env.save_state()? else { return Ok(false) };
+        let mut logs = Vec::new();
+        for w in [episodes, tests] {
+            w.flush()?;
+            w.get_ref().sync_data()?;
+            logs.push(w.get_ref().metadata()?.len());
+        }
+        write_checkpoint(&out.join(RESUME_DIR), |tmp| {
+            let learner_state = learner.save_training(tmp)?;
+            encoder.save(&tmp.join("encoder.bpk"))?;
+            std::fs::write(tmp.join("env.bin"), &env_state)?;
+            let updates = learner_state.updates;
+            let progress = Progress { learner: learner_state, episodes_csv_bytes: logs[0], tests_csv_bytes: logs[1], wall_s: p.wall_s + began.elapsed().as_secs_f64(), ..p.clone() };
+            std::fs::write(tmp.join("trainer.json"), serde_json::to_string_pretty(&progress)?)?;
+            write_meta(tmp, p.step, updates, encoder.hidden(), p.last.as_ref())
+        })
+        .context("saving the resumable checkpoint")?;
+        Ok(true)
+    };
     let mut run = || -> Result<()> {
-        while step < total {
-            let start_step = step;
-            let limit = config.run.episode_steps.min((total - step) as usize);
-            let mut agent = Explorer { learner: &mut learner, step: &mut step, rng: &mut rng, noise, act_dim, config, stop: options.stop.as_deref() };
-            let record = run_episode(env, &encoder, EpisodeKind::Train { steps: start_step }, limit, episode, start_step, &mut agent)?;
+        while p.step < total {
+            let start_step = p.step;
+            let limit = config.run.episode_steps.min((total - p.step) as usize);
+            let mut agent = Explorer { learner: &mut learner, step: &mut p.step, rng: &mut p.rng, noise, act_dim, config, stop: options.stop.as_deref() };
+            let record = run_episode(env, &encoder, EpisodeKind::Train { steps: start_step }, limit, p.episode, start_step, &mut agent)?;
             write_episode(&mut episodes_csv, &record)?;
-            let every = config.run.checkpoint_every_steps;
-            if every > 0 && step / every > start_step / every {
-                learner.save(&out.join("checkpoints/latest"), &encoder, step, last.as_ref())?;
-            }
+            let step = p.step;
             if let Some(i) = intervention_col {
-                interventions += record.metrics[i];
+                p.interventions += record.metrics[i];
             }
             bar.set_position(step);
             // The warm-up runs without updates, several times faster than what follows: estimate
@@ -115,18 +219,18 @@ pub fn train(config: &TrainConfig, env: &mut dyn Environment, out: &Path, option
             if start_step < config.run.warmup_steps as u64 && step >= config.run.warmup_steps as u64 {
                 bar.reset_eta();
             }
-            bar.set_message(format!("episode {} return {:.1} interventions {interventions}", episode + 1, record.ret));
-            episode += 1;
-            if episode % config.run.test_every == 0 || step >= total {
-                let round = test_round(config, env, &encoder, &mut learner, episode, step, &mut episodes_csv, &metric_names)?;
+            bar.set_message(format!("episode {} return {:.1} interventions {}", p.episode + 1, record.ret, p.interventions));
+            p.episode += 1;
+            if p.episode % config.run.test_every == 0 || step >= total {
+                let round = test_round(config, env, &encoder, &mut learner, p.episode, step, &mut episodes_csv, &metric_names)?;
                 write_row(&mut tests_csv, step, &round)?;
-                curve.push(round.clone());
-                learning_curve(out, &curve)?;
+                p.curve.push(round.clone());
+                learning_curve(out, &p.curve)?;
                 learner.save(&out.join("checkpoints/latest"), &encoder, step, Some(&round))?;
-                let improved = best.as_ref().is_none_or(|b| round.mean_return > b.mean_return);
+                let improved = p.best.as_ref().is_none_or(|b| round.mean_return > b.mean_return);
                 if improved {
                     learner.save(&out.join("checkpoints/best"), &encoder, step, Some(&round))?;
-                    best = Some(round.clone());
+                    p.best = Some(round.clone());
                 }
                 let line = format!(
                     "step {step:>7}  test return {:>8.2}{}  {}",
@@ -142,35 +246,52 @@ pub fn train(config: &TrainConfig, env: &mut dyn Environment, out: &Path, option
                     (None, true) if options.progress => eprintln!("{line}"),
                     (None, _) => bar.println(line),
                 }
-                last = Some(round);
+                p.last = Some(round);
+            }
+            let every = config.run.checkpoint_every_steps;
+            if every > 0 && step / every > start_step / every {
+                learner.save(&out.join("checkpoints/latest"), &encoder, step, p.last.as_ref())?;
+            }
+            if (every > 0 && step / every > start_step / every) || step >= total {
+                save_resumable(&p, &mut learner, &*env, &mut episodes_csv, &mut tests_csv)?;
             }
         }
         Ok(())
     };
     let outcome = run();
+    let summary = |p: &Progress, updates: u64, transitions: u64, error: Option<String>| {
+        let wall_s = p.wall_s + began.elapsed().as_secs_f64();
+        let steps_per_s = (p.step - first_step) as f64 / began.elapsed().as_secs_f64();
+        RunSummary { steps: p.step, episodes: p.episode, updates, wall_s, steps_per_s, best: p.best.clone(), last: p.last.clone(), transitions, out: out.to_path_buf(), error }
+    };
     if let Err(e) = outcome {
-        // The robot or the link failed: keep what was learned, say where it is.
+        // The robot or the link failed, or a stop was asked for: keep everything, say where.
         bar.finish_and_clear();
-        let dir = out.join("checkpoints/interrupted");
         // Diverged networks (a non-finite loss, or a non-finite action from the policy) are not
-        // worth keeping: the checkpoints of the test rounds are.
+        // worth keeping: the checkpoints of before are.
         let diverged = matches!(e.downcast_ref::<crate::LearnerError>(), Some(crate::LearnerError::Diverged { .. } | crate::LearnerError::BadAction(_)));
-        let saved = if diverged { Err(anyhow::anyhow!("diverged")) } else { learner.save(&dir, &encoder, step, None) };
+        let interrupted = out.join("checkpoints/interrupted");
+        let saved = match diverged {
+            true => Err(anyhow::anyhow!("diverged")),
+            false => save_resumable(&p, &mut learner, &*env, &mut episodes_csv, &mut tests_csv).and_then(|resumable| match resumable {
+                true => Ok(format!("everything is saved in {}: go on with `quaid train --resume {}`", out.join(RESUME_DIR).display(), out.display())),
+                // An environment that cannot be saved: the networks at least.
+                false => learner.save(&interrupted, &encoder, p.step, None).map(|()| format!("the networks are saved in {}", interrupted.display())),
+            }),
+        };
         let (updates, transitions) = learner.finish().unwrap_or((0, 0));
-        let wall_s = began.elapsed().as_secs_f64();
-        let summary = RunSummary { steps: step, episodes: episode, updates, wall_s, steps_per_s: step as f64 / wall_s, best, last, transitions, out: out.to_path_buf(), error: Some(format!("{e:#}")) };
+        let summary = summary(&p, updates, transitions, Some(format!("{e:#}")));
         std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
         let kept = match (saved, diverged) {
-            (Ok(()), _) => format!("the networks are saved in {}", dir.display()),
-            (Err(_), true) => "the diverged networks were not saved (checkpoints/best and latest are from before)".into(),
-            (Err(s), false) => format!("saving the networks failed too: {s:#}"),
+            (Ok(saved), _) => saved,
+            (Err(_), true) => "the diverged networks were not saved (checkpoints/best, latest and resume are from before)".into(),
+            (Err(s), false) => format!("saving what was learned failed too: {s:#}"),
         };
-        return Err(e.context(format!("training stopped at step {step} (episode {episode}); {kept}")));
+        return Err(e.context(format!("training stopped at step {} (episode {}); {kept}", p.step, p.episode)));
     }
     bar.finish_and_clear();
     let (updates, transitions) = learner.finish()?;
-    let wall_s = began.elapsed().as_secs_f64();
-    let summary = RunSummary { steps: step, episodes: episode, updates, wall_s, steps_per_s: step as f64 / wall_s, best, last, transitions, out: out.to_path_buf(), error: None };
+    let summary = summary(&p, updates, transitions, None);
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
     Ok(summary)
 }

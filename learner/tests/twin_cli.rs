@@ -201,13 +201,13 @@ fn ctrl_c_stops_training_cleanly_keeping_the_networks_the_summary_and_whole_log_
     let status = exit_within(&mut child, Duration::from_secs(10));
     let mut stderr = String::new();
     child.stderr.take().unwrap().read_to_string(&mut stderr).unwrap();
-    assert!(!status.success() && stderr.contains("stopped on request") && stderr.contains("checkpoints/interrupted"), "{status:?}: {stderr}");
+    assert!(!status.success() && stderr.contains("stopped on request") && stderr.contains("checkpoints/resume") && stderr.contains("--resume"), "{status:?}: {stderr}");
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert!(summary["error"].as_str().unwrap().contains("stopped on request"), "{summary}");
     let steps = summary["steps"].as_u64().unwrap();
     assert!(steps > 0 && steps < 200_000, "{summary}");
-    for f in ["actor.bpk", "critic.bpk", "encoder.bpk", "meta.json"] {
-        assert!(out.join("checkpoints/interrupted").join(f).is_file(), "{f}");
+    for f in ["actor.bpk", "critic.bpk", "encoder.bpk", "meta.json", "trainer.json", "env.bin", "td3_state.bin"] {
+        assert!(out.join("checkpoints/resume").join(f).is_file(), "{f}");
     }
     // Every log line is whole: as many fields as the header.
     for file in ["episodes.csv", "updates.csv"] {
@@ -217,6 +217,13 @@ fn ctrl_c_stops_training_cleanly_keeping_the_networks_the_summary_and_whole_log_
         let fields = lines.next().unwrap().split(',').count();
         assert!(lines.all(|l| l.split(',').count() == fields), "{file} has a cut-off line");
     }
+    // And it goes on from there: 300 steps more.
+    let more = (steps + 300).to_string();
+    let resumed = Command::new(env!("CARGO_BIN_EXE_quaid")).args(["train", "--quiet", "--steps", &more, "--resume", out.to_str().unwrap()]).env("RUST_BACKTRACE", "0").output().unwrap();
+    let stderr = String::from_utf8_lossy(&resumed.stderr);
+    assert!(resumed.status.success() && stderr.contains(&format!("at step {steps}")), "{stderr}");
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!((summary["steps"].as_u64(), summary["transitions"].as_u64(), &summary["error"]), (Some(steps + 300), Some(steps + 300), &serde_json::Value::Null), "{summary}");
     std::fs::remove_dir_all(out).ok();
 }
 
@@ -259,5 +266,90 @@ fn a_soak_through_mosquitto_holds_both_processes_memory_steady() {
     assert!(steps > 20, "the soak hardly ran: {steps} episodes");
     assert!((late.0 as f64) < 1.1 * early.0 as f64, "the trainer grew from {} to {} KiB", early.0, late.0);
     assert!((late.1 as f64) < 1.1 * early.1 as f64, "the twin grew from {} to {} KiB", early.1, late.1);
+    std::fs::remove_dir_all(dir).ok();
+}
+
+/// The resumable-run test's configuration: small networks, a replay ring that wraps (15k of
+/// 20k steps), a resumable checkpoint every 1000 steps.
+const KILLED_RUN: &str = r#"seed = 5
+[run]
+episode_steps = 100
+warmup_steps = 1000
+test_every = 10
+test_heading_offsets_deg = [0.0, 90.0]
+replay_capacity = 15000
+checkpoint_every_steps = 1000
+[encoder]
+hidden = 8
+[td3]
+hidden = [32, 32]
+batch_size = 32
+"#;
+
+#[test]
+fn a_run_killed_ten_times_and_resumed_each_time_ends_as_if_it_never_stopped() {
+    let dir = std::env::temp_dir().join(format!("quaid-killed-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("run.toml");
+    std::fs::write(&config, KILLED_RUN).unwrap();
+    let spawn = |args: &[&std::ffi::OsStr], log: &std::path::Path| {
+        Command::new(env!("CARGO_BIN_EXE_quaid"))
+            .args(["train", "--quiet", "--steps", "20000"])
+            .args(args)
+            .env("RUST_BACKTRACE", "0")
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(log).unwrap())
+            .spawn()
+            .unwrap()
+    };
+    let (whole, killed) = (dir.join("whole"), dir.join("killed"));
+    let arg = std::ffi::OsStr::new;
+    // The run that is never stopped, beside the one that is.
+    let mut uninterrupted = spawn(&[arg("--config"), config.as_os_str(), arg("--out"), whole.as_os_str()], &dir.join("whole.log"));
+    let mut child = spawn(&[arg("--config"), config.as_os_str(), arg("--out"), killed.as_os_str()], &dir.join("killed-0.log"));
+    // Kill times from a fixed xorshift stream: 0.3 to 2.5 s after each (re)start.
+    let mut rng = 0x9e37_79b9_7f4a_7c15u64;
+    let mut kills = 0;
+    loop {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        let at = Instant::now() + Duration::from_secs_f64(0.3 + (rng >> 11) as f64 / (1u64 << 53) as f64 * 2.2);
+        while Instant::now() < at && child.try_wait().unwrap().is_none() {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        if kills == 10 || child.try_wait().unwrap().is_some() {
+            break;
+        }
+        child.kill().unwrap();
+        child.wait().unwrap();
+        kills += 1;
+        child = spawn(&[arg("--resume"), killed.as_os_str()], &dir.join(format!("killed-{kills}.log")));
+    }
+    let status = exit_within(&mut child, Duration::from_secs(600));
+    let log = |name: &str| std::fs::read_to_string(dir.join(name)).unwrap();
+    assert!(status.success(), "the last resumed run failed: {}", log(&format!("killed-{kills}.log")));
+    assert_eq!(kills, 10, "the run finished before it was killed 10 times");
+    let status = exit_within(&mut uninterrupted, Duration::from_secs(600));
+    assert!(status.success(), "the uninterrupted run failed: {}", log("whole.log"));
+    // Most kills came after a checkpoint (the rest started over or went on from an older one).
+    let resumed_from_checkpoints = (1..=kills).filter(|k| log(&format!("killed-{k}.log")).contains("at step")).count();
+    assert!(resumed_from_checkpoints >= 5, "only {resumed_from_checkpoints} of 10 restarts found a checkpoint");
+    let mut files = vec!["episodes.csv".to_string(), "updates.csv".into(), "tests.csv".into(), "replay.log".into()];
+    for ck in ["best", "latest", "resume"] {
+        for f in ["actor.bpk", "critic.bpk", "actor_target.bpk", "critic_target.bpk", "encoder.bpk"] {
+            files.push(format!("checkpoints/{ck}/{f}"));
+        }
+    }
+    for f in ["td3_state.bin", "env.bin", "actor_optimizer.bpk", "critic_optimizer.bpk"] {
+        files.push(format!("checkpoints/resume/{f}"));
+    }
+    for f in &files {
+        let (a, b) = (std::fs::read(whole.join(f)).unwrap(), std::fs::read(killed.join(f)).unwrap());
+        assert!(a == b, "{f} differs between the uninterrupted run ({} bytes) and the killed one ({} bytes)", a.len(), b.len());
+    }
+    let summary: serde_json::Value = serde_json::from_str(&log("killed/summary.json")).unwrap();
+    assert_eq!((summary["steps"].as_u64(), summary["transitions"].as_u64()), (Some(20000), Some(15000)), "{summary}");
     std::fs::remove_dir_all(dir).ok();
 }

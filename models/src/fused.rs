@@ -175,7 +175,7 @@ pub(crate) fn critic_into(critic: Critic, q1: &FlatMlp, q2: &FlatMlp) -> Critic 
 }
 
 /// burn's Adam (β 0.9 / 0.999): θ −= lr · m̂-corrected / (√v + ε·√(1 − β2ᵗ)).
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub(crate) struct Adam {
     m: Vec<f32>,
     v: Vec<f32>,

@@ -128,6 +128,18 @@ struct Nets {
     critic_target: Critic,
 }
 
+/// What continuing a training needs beyond the networks ([`Td3::save_training`]).
+#[derive(Serialize, Deserialize)]
+struct TrainingState {
+    updates: u64,
+    /// The target-policy smoothing noise stream.
+    rng: ChaCha8Rng,
+    /// The fused update's Adam states (actor, critic); burn's are in their own files.
+    fused_adam: Option<(fused::Adam, fused::Adam)>,
+}
+
+const TRAINING_STATE: &str = "td3_state.bin";
+
 pub struct Td3 {
     config: Td3Config,
     obs_dim: usize,
@@ -333,6 +345,61 @@ impl Td3 {
     }
 }
 
+impl Td3 {
+    /// Saves what [`Td3::save`] does and what continuing the training needs: both optimizers'
+    /// moments (`actor_optimizer.bpk`, `critic_optimizer.bpk`; in `td3_state.bin` for the fused
+    /// update), the smoothing-noise stream and the update count. [`Td3::load_training`] into a
+    /// `Td3` of the same configuration continues exactly as this one would.
+    pub fn save_training(&self, dir: &Path) -> Result<(), ModelError> {
+        self.save(dir)?;
+        let error = |path: &Path, e: &dyn std::fmt::Display| ModelError::Record { path: path.display().to_string(), msg: e.to_string() };
+        if self.fused.is_none() {
+            for (opt, name) in [(&self.actor_opt, "actor_optimizer.bpk"), (&self.critic_opt, "critic_optimizer.bpk")] {
+                let path = dir.join(name);
+                opt.to_record().save(&path).map_err(|e| error(&path, &e))?;
+            }
+        }
+        let state = TrainingState { updates: self.updates, rng: self.rng.clone(), fused_adam: self.fused.as_ref().map(|f| (f.actor_adam.clone(), f.critic_adam.clone())) };
+        let path = dir.join(TRAINING_STATE);
+        let bytes = postcard::to_allocvec(&state).map_err(|e| error(&path, &e))?;
+        std::fs::write(&path, bytes).map_err(|e| error(&path, &e))
+    }
+
+    /// Loads what [`Td3::save_training`] wrote; on error nothing changes.
+    pub fn load_training(&mut self, dir: &Path) -> Result<(), ModelError> {
+        let error = |path: &Path, e: &dyn std::fmt::Display| ModelError::Record { path: path.display().to_string(), msg: e.to_string() };
+        let path = dir.join(TRAINING_STATE);
+        let bytes = std::fs::read(&path).map_err(|e| error(&path, &e))?;
+        let state: TrainingState = postcard::from_bytes(&bytes).map_err(|e| error(&path, &format!("does not decode ({e})")))?;
+        if state.fused_adam.is_some() != self.fused.is_some() {
+            return Err(error(&path, &format!("was saved by another update path than this run's `td3.update = {:?}`", self.config.update)));
+        }
+        let records = match self.fused {
+            Some(_) => None,
+            None => {
+                let load = |name: &str| {
+                    let path = dir.join(name);
+                    burn::optim::record::OptimizerRecord::load(&path).map_err(|e| error(&path, &e))
+                };
+                Some((load("actor_optimizer.bpk")?, load("critic_optimizer.bpk")?))
+            }
+        };
+        self.load(dir)?;
+        if let Some((actor, critic)) = records {
+            let adam = || AdamConfig::new().with_epsilon(self.config.adam_epsilon).init();
+            self.actor_opt = std::mem::replace(&mut self.actor_opt, adam()).load_record(actor);
+            self.critic_opt = std::mem::replace(&mut self.critic_opt, adam()).load_record(critic);
+        }
+        if let (Some(f), Some((actor_adam, critic_adam))) = (self.fused.as_mut(), state.fused_adam) {
+            f.actor_adam = actor_adam;
+            f.critic_adam = critic_adam;
+        }
+        self.rng = state.rng;
+        self.updates = state.updates;
+        Ok(())
+    }
+}
+
 fn fused_from(nets: &Nets, obs_dim: usize, act_dim: usize, hidden: &[usize]) -> FusedNets {
     let dims = |d_in: usize, d_out: usize| [&[d_in][..], hidden, &[d_out]].concat();
     let (q1, q2) = fused::critic_from(&nets.critic, dims(obs_dim + act_dim, 1));
@@ -525,5 +592,40 @@ mod tests {
         let err = b.load(&dir.join("missing")).unwrap_err().to_string();
         assert!(err.contains("missing") && err.contains("actor.bpk"), "{err}");
         std::fs::remove_dir_all(dir).ok();
+    }
+
+    #[test]
+    fn a_saved_training_goes_on_exactly_as_the_one_it_was_saved_from() {
+        for update in [UpdatePath::Burn, UpdatePath::Fused] {
+            let config = Td3Config { update, ..small() };
+            let dir = std::env::temp_dir().join(format!("quaid-td3-training-{update:?}-{}", std::process::id()));
+            std::fs::create_dir_all(&dir).unwrap();
+            let mut a = Td3::new(config.clone(), OBS, ACT, 3, &Device::flex());
+            for k in 0..5 {
+                a.update(&batch(16, k as f32));
+            }
+            a.save_training(&dir).unwrap();
+            // Another seed: everything that matters comes from the files.
+            let mut b = Td3::new(config.clone(), OBS, ACT, 4, &Device::flex());
+            b.load_training(&dir).unwrap();
+            assert_eq!(b.updates(), 5);
+            for k in 5..11 {
+                let (sa, sb) = (a.update(&batch(16, k as f32)), b.update(&batch(16, k as f32)));
+                assert_eq!(sa, sb, "{update:?}: update {k}");
+            }
+            for (what, x, y) in [
+                ("actor", flat_params(&a.actor()), flat_params(&b.actor())),
+                ("critic", flat_params(&a.critic()), flat_params(&b.critic())),
+                ("actor target", flat_params(&a.actor_target()), flat_params(&b.actor_target())),
+                ("critic target", flat_params(&a.critic_target()), flat_params(&b.critic_target())),
+            ] {
+                assert_eq!(x, y, "{update:?}: the {what} differs after resuming");
+            }
+            // Saved by the other update path: refused by name.
+            let other = Td3Config { update: if update == UpdatePath::Burn { UpdatePath::Fused } else { UpdatePath::Burn }, ..small() };
+            let err = Td3::new(other, OBS, ACT, 3, &Device::flex()).load_training(&dir).unwrap_err().to_string();
+            assert!(err.contains("another update path"), "{err}");
+            std::fs::remove_dir_all(dir).ok();
+        }
     }
 }

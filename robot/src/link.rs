@@ -51,4 +51,14 @@ pub trait Link {
     fn body(&self) -> Option<Vec<BodyMesh>> {
         None
     }
+    /// The robot's whole state as bytes where the link holds it (the in-process twin), for
+    /// resumable checkpoints. A real robot is where it is: None.
+    fn snapshot(&self) -> Option<Vec<u8>> {
+        None
+    }
+    /// Puts the robot back into the state [`Link::snapshot`] gave. `Ok(false)`: this link's
+    /// robot cannot be put anywhere (a real one), nothing was done.
+    fn restore(&mut self, _state: &[u8]) -> Result<bool, LinkError> {
+        Ok(false)
+    }
 }

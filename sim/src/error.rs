@@ -19,4 +19,6 @@ pub enum SimError {
     Link(#[from] quaid_robot::LinkError),
     #[error("servo command rejected: {0}")]
     BadCommand(String),
+    #[error("twin snapshot: {0}")]
+    Snapshot(String),
 }

@@ -10,7 +10,7 @@ use rapier3d::prelude::{Pose, Rotation, Vec3};
 use crate::servo::gaussian;
 
 /// Noise and timing of the stream (after domain randomization).
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct MocapParams {
     pub period_s: f64,
     pub latency_s: f64,
@@ -19,6 +19,7 @@ pub struct MocapParams {
     pub dropout_probability: f32,
 }
 
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Mocap {
     params: MocapParams,
     next_exposure_s: f64,

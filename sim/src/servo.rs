@@ -10,7 +10,7 @@ use rand::Rng;
 use rand_distr::{Distribution, Normal};
 
 /// The figures one servo runs with (datasheet × domain randomization).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ServoParams {
     pub speed_rad_s: f32,
     pub stall_torque_nm: f32,
@@ -25,7 +25,7 @@ pub struct ServoParams {
 }
 
 /// State of one servo.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct Servo {
     pub params: ServoParams,
     /// The target the servo's controller is holding, radians.

@@ -11,7 +11,7 @@ use quaid_robot::{Intervention, InterventionKind, MocapPose, NUM_SERVOS, ServoCo
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::{Pose, Vec3};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::mocap::{Mocap, MocapParams, quat_wxyz};
 use crate::sensors::{Imu, RangeSensor};
@@ -42,7 +42,7 @@ pub struct Truth {
 }
 
 /// Counters a report or a health check wants.
-#[derive(Clone, Debug, Default, Serialize)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct TwinStats {
     pub physics_steps: u64,
     pub control_steps: u64,
@@ -52,6 +52,7 @@ pub struct TwinStats {
     pub interventions: u64,
 }
 
+#[derive(Clone, Serialize, Deserialize)]
 struct PendingCommand {
     apply_at_s: f64,
     seq: u64,
@@ -59,6 +60,7 @@ struct PendingCommand {
 }
 
 /// Independent random streams, so that switching one model on does not change another's draws.
+#[derive(Clone, Serialize, Deserialize)]
 struct Streams {
     command: ChaCha8Rng,
     readback: ChaCha8Rng,
@@ -94,6 +96,29 @@ pub struct Twin {
     stand_rad: [f32; NUM_SERVOS],
     nominal_height_m: f32,
     /// Servo pulses off: the motors apply no torque (e-stop or watchdog).
+    limp: bool,
+}
+
+/// Everything of a twin that changes as it runs (the rest is rebuilt from its configuration):
+/// rapier's whole world (bodies, joints, contacts and their warm-start impulses, islands, the
+/// broad phase), the servo and mocap models and every random stream.
+#[derive(Serialize, Deserialize)]
+struct Snapshot<W> {
+    /// The configuration and build the snapshot was taken with (a twin restores only its own).
+    made_by: String,
+    physics: W,
+    servos: [Servo; NUM_SERVOS],
+    pending: VecDeque<PendingCommand>,
+    last_scheduled_s: f64,
+    last_cmd_seq: u64,
+    mocap: Mocap,
+    streams: Streams,
+    time_s: f64,
+    telemetry_seq: u64,
+    fallen_for_s: f64,
+    stuck_for_s: f64,
+    interventions: Vec<Intervention>,
+    stats: TwinStats,
     limp: bool,
 }
 
@@ -207,6 +232,63 @@ impl Twin {
 
     pub fn config(&self) -> &TwinConfig {
         &self.config
+    }
+
+    /// The twin's whole running state as bytes: restored into a twin built from the same
+    /// configuration ([`Twin::restore`]), it goes on exactly as this one does, bit for bit.
+    pub fn snapshot(&self) -> Vec<u8> {
+        let s = Snapshot {
+            made_by: self.made_by(),
+            physics: &self.world.physics,
+            servos: self.servos.clone(),
+            pending: self.pending.clone(),
+            last_scheduled_s: self.last_scheduled_s,
+            last_cmd_seq: self.last_cmd_seq,
+            mocap: self.mocap.clone(),
+            streams: self.streams.clone(),
+            time_s: self.time_s,
+            telemetry_seq: self.telemetry_seq,
+            fallen_for_s: self.fallen_for_s,
+            stuck_for_s: self.stuck_for_s,
+            interventions: self.interventions.clone(),
+            stats: self.stats.clone(),
+            limp: self.limp,
+        };
+        postcard::to_allocvec(&s).expect("a twin's state always encodes")
+    }
+
+    /// Puts this twin into the state [`Twin::snapshot`] saved. Refused (and nothing changed)
+    /// for bytes that do not decode or come from a twin of another configuration.
+    pub fn restore(&mut self, bytes: &[u8]) -> Result<(), SimError> {
+        let s: Snapshot<rapier3d::prelude::PhysicsWorld> =
+            postcard::from_bytes(bytes).map_err(|e| SimError::Snapshot(format!("the saved state does not decode ({e}); it is damaged or from another version of quaid")))?;
+        if s.made_by != self.made_by() {
+            return Err(SimError::Snapshot("the saved state is of a twin with another configuration (seed, physics, robot or domain randomization)".into()));
+        }
+        // A fresh build has the same handles as the world saved (every build, the first and each
+        // re-placement, inserts the same bodies in the same order).
+        if s.physics.bodies.len() != self.world.physics.bodies.len() || s.physics.multibody_joints.iter().count() != self.world.physics.multibody_joints.iter().count() {
+            return Err(SimError::Snapshot("the saved world holds another robot".into()));
+        }
+        self.world.physics = s.physics;
+        self.servos = s.servos;
+        self.pending = s.pending;
+        self.last_scheduled_s = s.last_scheduled_s;
+        self.last_cmd_seq = s.last_cmd_seq;
+        self.mocap = s.mocap;
+        self.streams = s.streams;
+        self.time_s = s.time_s;
+        self.telemetry_seq = s.telemetry_seq;
+        self.fallen_for_s = s.fallen_for_s;
+        self.stuck_for_s = s.stuck_for_s;
+        self.interventions = s.interventions;
+        self.stats = s.stats;
+        self.limp = s.limp;
+        Ok(())
+    }
+
+    fn made_by(&self) -> String {
+        format!("{:?} {:?}", self.config, self.build)
     }
 
     pub fn robot(&self) -> &RobotModel {
@@ -454,5 +536,14 @@ impl quaid_robot::Link for Twin {
 
     fn body(&self) -> Option<Vec<quaid_robot::BodyMesh>> {
         Some(self.world.body_meshes())
+    }
+
+    fn snapshot(&self) -> Option<Vec<u8>> {
+        Some(Twin::snapshot(self))
+    }
+
+    fn restore(&mut self, state: &[u8]) -> Result<bool, quaid_robot::LinkError> {
+        Twin::restore(self, state).map_err(|e| quaid_robot::LinkError::Refused(e.to_string()))?;
+        Ok(true)
     }
 }

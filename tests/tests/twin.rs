@@ -611,3 +611,48 @@ fn the_twin_as_a_link_gives_the_same_streams_as_its_direct_api() {
     bad[0] = f32::NAN;
     assert!(matches!(link.send(&ServoCommand { seq: 200, t_us: 0, targets: bad }), Err(quaid_robot::LinkError::Refused(_))));
 }
+
+#[test]
+fn a_restored_snapshot_goes_on_exactly_as_the_twin_it_was_taken_from() {
+    // Domain randomization, noisy mocap with dropouts, IMU and range on; put down near the edge
+    // so that the run includes a re-placement (a rebuilt world) before and after the snapshots.
+    let text = "seed = 11\n[domain_rand]\nenabled = true\n[imu]\nenabled = true\n[range]\nenabled = true\n[mocap]\ndropout_probability = 0.1\n[platform]\nstart_m = [1.69, 0.0]";
+    let script = Script::walk(&twin_config(text).gait, &RobotConfig::builtin()).unwrap();
+    let step_log = |twin: &mut Twin, k: u64| {
+        let t = twin.truth().time_s;
+        let out = step(twin, k + 1, script.targets(t));
+        format!("{:?}{:?}{:?}{:?}{:?}", out.telemetry, out.mocap, out.interventions, twin.truth(), twin.stats())
+    };
+    let mut twin = Twin::from_config(twin_config(text)).unwrap();
+    let (mut log, mut snapshots) = (Vec::new(), Vec::new());
+    for k in 0..300 {
+        if k == 10 || k == 150 {
+            snapshots.push((k, twin.snapshot()));
+        }
+        log.push(step_log(&mut twin, k));
+    }
+    assert!(twin.stats().interventions >= 1, "the run should leave the platform");
+    let left_at = log.iter().position(|l| l.contains("LeftPlatform")).unwrap();
+    assert!((10..150).contains(&left_at), "left the platform at control step {left_at}");
+    for (at, bytes) in &snapshots {
+        let mut resumed = Twin::from_config(twin_config(text)).unwrap();
+        // A twin that has run differently before is restored just the same.
+        for k in 0..7 {
+            step_log(&mut resumed, k);
+        }
+        resumed.restore(bytes).unwrap();
+        for k in *at..300 {
+            assert_eq!(step_log(&mut resumed, k), log[k as usize], "restored at step {at}: step {k} differs");
+        }
+    }
+    // Another twin's state, or damaged bytes: refused, with the reason; the twin is unchanged.
+    let mut other = Twin::from_config(twin_config(&text.replace("seed = 11", "seed = 12"))).unwrap();
+    let before = format!("{:?}", other.truth());
+    let err = other.restore(&snapshots[0].1).unwrap_err().to_string();
+    assert!(err.contains("another configuration"), "{err}");
+    let mut cut = snapshots[1].1.clone();
+    cut.truncate(cut.len() / 2);
+    let err = other.restore(&cut).unwrap_err().to_string();
+    assert!(err.contains("does not decode"), "{err}");
+    assert_eq!(format!("{:?}", other.truth()), before);
+}

@@ -88,6 +88,17 @@ pub trait Environment {
     fn body(&self) -> Option<Vec<quaid_robot::BodyMesh>> {
         None
     }
+    /// Everything of the environment that changes as it runs, as bytes, for resumable
+    /// checkpoints (between episodes): restored into an environment made from the same
+    /// configuration, it goes on as this one would. `None`: this environment cannot be saved
+    /// (its runs keep networks-only checkpoints and cannot be resumed).
+    fn save_state(&self) -> Result<Option<Vec<u8>>> {
+        Ok(None)
+    }
+    /// Puts the environment into the state [`Environment::save_state`] gave.
+    fn load_state(&mut self, _state: &[u8]) -> Result<()> {
+        bail!("this environment cannot be resumed")
+    }
 }
 
 /// The quadruped over a link (in-process twin, twin over MQTT, or hardware).
@@ -126,7 +137,7 @@ pub struct RobotEnv {
 }
 
 /// Link health counted over the whole run.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct EnvCounters {
     /// Telemetry samples with no new usable mocap frame (the previous pose was used).
     pub mocap_missing: u64,
@@ -143,7 +154,7 @@ pub struct EnvCounters {
 }
 
 /// What the last telemetry + mocap said.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, serde::Serialize, serde::Deserialize)]
 struct Sample {
     t_us: u64,
     xy: [f64; 2],
@@ -153,6 +164,26 @@ struct Sample {
 
 
 
+
+/// What of a [`RobotEnv`] changes as it runs ([`Environment::save_state`]).
+#[derive(serde::Serialize, serde::Deserialize)]
+struct EnvState {
+    phase: f64,
+    heading_episodes: u64,
+    training: bool,
+    rng: ChaCha8Rng,
+    outage_at_reset: bool,
+    last_dt_s: f64,
+    seq: u64,
+    filtered: Vec<f32>,
+    targets: [f32; NUM_SERVOS],
+    heading: f64,
+    heading_offset: f64,
+    last: Option<Sample>,
+    counters: EnvCounters,
+    /// The robot's own state where the link holds it (the in-process twin).
+    robot: Option<Vec<u8>>,
+}
 
 impl RobotEnv {
     /// The environment over `link` for the robot `robot` (its calibration and legs drive the
@@ -307,6 +338,53 @@ impl Environment for RobotEnv {
 
     fn metrics(&self) -> &'static [(&'static str, Agg)] {
         &ROBOT_METRICS
+    }
+
+    fn save_state(&self) -> Result<Option<Vec<u8>>> {
+        let state = EnvState {
+            phase: self.phase,
+            heading_episodes: self.heading_reset.episodes(),
+            training: self.training,
+            rng: self.rng.clone(),
+            outage_at_reset: self.outage_at_reset,
+            last_dt_s: self.last_dt_s,
+            seq: self.seq,
+            filtered: self.filtered.clone(),
+            targets: self.targets,
+            heading: self.heading,
+            heading_offset: self.heading_offset,
+            last: self.last,
+            counters: self.counters,
+            robot: self.link.snapshot(),
+        };
+        Ok(Some(postcard::to_allocvec(&state)?))
+    }
+
+    fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
+        let s: EnvState = postcard::from_bytes(bytes).map_err(|e| anyhow::anyhow!("the saved environment does not decode ({e})"))?;
+        ensure!(s.filtered.len() == self.filtered.len(), "the saved environment has {} actions, this one {}", s.filtered.len(), self.filtered.len());
+        match &s.robot {
+            Some(robot) => {
+                if !self.link.restore(robot).map_err(LearnerError::Link)? {
+                    eprintln!("note: the checkpoint holds a simulated robot's state; this link's robot is a real one and stays where it is");
+                }
+            }
+            None => {}
+        }
+        self.phase = s.phase;
+        self.heading_reset.set_episodes(s.heading_episodes);
+        self.training = s.training;
+        self.rng = s.rng;
+        self.outage_at_reset = s.outage_at_reset;
+        self.last_dt_s = s.last_dt_s;
+        self.seq = s.seq;
+        self.filtered = s.filtered;
+        self.targets = s.targets;
+        self.heading = s.heading;
+        self.heading_offset = s.heading_offset;
+        self.last = s.last;
+        self.counters = s.counters;
+        Ok(())
     }
 
     fn reset(&mut self, kind: EpisodeKind) -> Result<Vec<f32>> {
