@@ -269,6 +269,19 @@ fn a_soak_through_mosquitto_holds_both_processes_memory_steady() {
     std::fs::remove_dir_all(dir).ok();
 }
 
+/// A file's bytes with the values of burnpack's `param_id` fields zeroed: burn draws parameter
+/// ids at random in each process (every weight and every other byte is compared).
+fn without_param_ids(path: &std::path::Path) -> Vec<u8> {
+    let mut bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let key = b"hparam_id\x1b";
+    let at: Vec<usize> = bytes.windows(key.len()).enumerate().filter(|(_, w)| *w == key).map(|(i, _)| i + key.len()).collect();
+    assert_eq!(at.is_empty(), path.extension().is_none_or(|e| e != "bpk"), "{}: param ids found {} times", path.display(), at.len());
+    for i in at {
+        bytes[i..i + 8].fill(0);
+    }
+    bytes
+}
+
 /// The resumable-run test's configuration: small networks, a replay ring that wraps (15k of
 /// 20k steps), a resumable checkpoint every 1000 steps.
 const KILLED_RUN: &str = r#"seed = 5
@@ -308,20 +321,34 @@ fn a_run_killed_ten_times_and_resumed_each_time_ends_as_if_it_never_stopped() {
     // The run that is never stopped, beside the one that is.
     let mut uninterrupted = spawn(&[arg("--config"), config.as_os_str(), arg("--out"), whole.as_os_str()], &dir.join("whole.log"));
     let mut child = spawn(&[arg("--config"), config.as_os_str(), arg("--out"), killed.as_os_str()], &dir.join("killed-0.log"));
-    // Kill times from a fixed xorshift stream: 0.3 to 2.5 s after each (re)start.
+    // Ten kill points from a fixed xorshift stream, in training steps (as episodes.csv shows
+    // them, an episode at a time), each kill 0–200 ms after the point is passed: mid-episode.
     let mut rng = 0x9e37_79b9_7f4a_7c15u64;
-    let mut kills = 0;
-    loop {
+    let mut next = || {
         rng ^= rng << 13;
         rng ^= rng >> 7;
         rng ^= rng << 17;
-        let at = Instant::now() + Duration::from_secs_f64(0.3 + (rng >> 11) as f64 / (1u64 << 53) as f64 * 2.2);
-        while Instant::now() < at && child.try_wait().unwrap().is_none() {
-            std::thread::sleep(Duration::from_millis(10));
+        (rng >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut points: Vec<u64> = (0..10).map(|_| 300 + (next() * 19_000.0) as u64).collect();
+    points.sort();
+    let progress = || {
+        let text = std::fs::read_to_string(killed.join("episodes.csv")).unwrap_or_default();
+        let steps = |l: &str| -> Option<u64> {
+            let v: Vec<&str> = l.split(',').collect();
+            Some(v.get(2)?.parse::<u64>().ok()? + v.get(3)?.parse::<u64>().ok()?)
+        };
+        text.lines().filter(|l| l.starts_with("train")).filter_map(steps).max().unwrap_or(0)
+    };
+    let mut kills = 0;
+    for point in &points {
+        let deadline = Instant::now() + Duration::from_secs(300);
+        while progress() < *point {
+            assert!(child.try_wait().unwrap().is_none(), "the run ended before step {point}");
+            assert!(Instant::now() < deadline, "no progress to step {point} in 300 s");
+            std::thread::sleep(Duration::from_millis(5));
         }
-        if kills == 10 || child.try_wait().unwrap().is_some() {
-            break;
-        }
+        std::thread::sleep(Duration::from_secs_f64(next() * 0.2));
         child.kill().unwrap();
         child.wait().unwrap();
         kills += 1;
@@ -330,23 +357,24 @@ fn a_run_killed_ten_times_and_resumed_each_time_ends_as_if_it_never_stopped() {
     let status = exit_within(&mut child, Duration::from_secs(600));
     let log = |name: &str| std::fs::read_to_string(dir.join(name)).unwrap();
     assert!(status.success(), "the last resumed run failed: {}", log(&format!("killed-{kills}.log")));
-    assert_eq!(kills, 10, "the run finished before it was killed 10 times");
     let status = exit_within(&mut uninterrupted, Duration::from_secs(600));
     assert!(status.success(), "the uninterrupted run failed: {}", log("whole.log"));
-    // Most kills came after a checkpoint (the rest started over or went on from an older one).
-    let resumed_from_checkpoints = (1..=kills).filter(|k| log(&format!("killed-{k}.log")).contains("at step")).count();
-    assert!(resumed_from_checkpoints >= 5, "only {resumed_from_checkpoints} of 10 restarts found a checkpoint");
+    // Every restart after the first checkpoint went on from one.
+    let resumed = (1..=kills).filter(|k| log(&format!("killed-{k}.log")).contains("at step")).count();
+    assert!(resumed >= points.iter().filter(|p| **p > 1100).count(), "only {resumed} of 10 restarts went on from a checkpoint (kill points {points:?})");
     let mut files = vec!["episodes.csv".to_string(), "updates.csv".into(), "tests.csv".into(), "replay.log".into()];
     for ck in ["best", "latest", "resume"] {
         for f in ["actor.bpk", "critic.bpk", "actor_target.bpk", "critic_target.bpk", "encoder.bpk"] {
             files.push(format!("checkpoints/{ck}/{f}"));
         }
     }
-    for f in ["td3_state.bin", "env.bin", "actor_optimizer.bpk", "critic_optimizer.bpk"] {
+    // (The optimizers' files name their moments by burn's parameter ids, random per process: their
+    // equality shows in every update after a resume, i.e. in updates.csv and the networks.)
+    for f in ["td3_state.bin", "env.bin"] {
         files.push(format!("checkpoints/resume/{f}"));
     }
     for f in &files {
-        let (a, b) = (std::fs::read(whole.join(f)).unwrap(), std::fs::read(killed.join(f)).unwrap());
+        let (a, b) = (without_param_ids(&whole.join(f)), without_param_ids(&killed.join(f)));
         assert!(a == b, "{f} differs between the uninterrupted run ({} bytes) and the killed one ({} bytes)", a.len(), b.len());
     }
     let summary: serde_json::Value = serde_json::from_str(&log("killed/summary.json")).unwrap();
