@@ -74,7 +74,8 @@ mod named {
                 Ok(out)
             }
         }
-        d.deserialize_any(Named)
+        // Binary encodings (a resumable checkpoint's postcard) are not self-describing.
+        if d.is_human_readable() { d.deserialize_any(Named) } else { d.deserialize_map(Named) }
     }
 }
 

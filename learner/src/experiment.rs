@@ -6,7 +6,7 @@
 //! Runs go in parallel (`jobs`, one per core), each into `OUT/runs/<strategy>/seed<k>/`. A run
 //! whose `summary.json` says it finished is kept, and a validation whose `validation.json`
 //! exists is kept, so a stopped experiment continues where it stopped (a run cut off in the
-//! middle is trained again from its start).
+//! middle goes on from its last resumable checkpoint, as if never stopped).
 
 use std::collections::VecDeque;
 use std::fmt::Write as _;
@@ -246,13 +246,14 @@ pub fn report_only(config: &ExperimentConfig, base_dir: &Path, out: &Path, quick
 fn one_run(config: &ExperimentConfig, strategy: &Strategy, seed: u64, train_config: &TrainConfig, dir: &Path, max_time_s: f64, bar: &ProgressBar, stop: Option<Arc<AtomicBool>>) -> Result<RunResult> {
     let total = train_config.total_steps();
     if !finished(dir, total) {
-        if dir.exists() {
-            // No exact resume yet: a run cut off in the middle starts again.
-            std::fs::remove_dir_all(dir).with_context(|| format!("removing the unfinished run {}", dir.display()))?;
-        }
         let link = open_link(train_config, twin_config(train_config)?).context("opening the link to the twin")?;
         let mut env = RobotEnv::new(link, train_config, &robot_config(train_config)?, train_config.link.telemetry_timeout())?;
-        train(train_config, &mut env, dir, &TrainOptions { bar: Some(bar.clone()), stop, ..Default::default() })?;
+        let options = TrainOptions { bar: Some(bar.clone()), stop, steps: Some(total), ..Default::default() };
+        match dir.join("config.toml").is_file() {
+            // A run cut off in the middle goes on from its last resumable checkpoint, exactly.
+            true => crate::train::resume(train_config, &mut env, dir, &options)?,
+            false => train(train_config, &mut env, dir, &options)?,
+        };
     }
     validated(config, strategy, seed, train_config, dir, max_time_s, bar)
 }

@@ -60,7 +60,8 @@ pub struct RunSummary {
     pub error: Option<String>,
 }
 
-/// Where a run stands between two episodes: `trainer.json` of its resumable checkpoint.
+/// Where a run stands between two episodes: `trainer.bin` of its resumable checkpoint (postcard:
+/// every float exactly as it was; JSON's text floats need not read back to the same bits).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 struct Progress {
     total: u64,
@@ -109,9 +110,9 @@ pub fn resume(config: &TrainConfig, env: &mut dyn Environment, out: &Path, optio
         return run(config, env, out, options, None);
     }
     let dir = crate::checkpoint::verified(&resume_dir).with_context(|| format!("{} cannot be resumed", out.display()))?;
-    let path = dir.join("trainer.json");
-    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let progress: Progress = serde_json::from_str(&text).with_context(|| format!("{} does not parse", path.display()))?;
+    let path = dir.join("trainer.bin");
+    let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+    let progress: Progress = postcard::from_bytes(&bytes).with_context(|| format!("{} does not decode", path.display()))?;
     eprintln!("resuming {} at step {} (episode {}) from {}", out.display(), progress.step, progress.episode, dir.display());
     run(config, env, out, options, Some((dir, progress)))
 }
@@ -196,7 +197,7 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &Tr
             std::fs::write(tmp.join("env.bin"), &env_state)?;
             let updates = learner_state.updates;
             let progress = Progress { learner: learner_state, episodes_csv_bytes: logs[0], tests_csv_bytes: logs[1], wall_s: p.wall_s + began.elapsed().as_secs_f64(), ..p.clone() };
-            std::fs::write(tmp.join("trainer.json"), serde_json::to_string_pretty(&progress)?)?;
+            std::fs::write(tmp.join("trainer.bin"), postcard::to_allocvec(&progress)?)?;
             write_meta(tmp, p.step, updates, encoder.hidden(), p.last.as_ref())
         })
         .context("saving the resumable checkpoint")?;

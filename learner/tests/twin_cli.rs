@@ -206,7 +206,7 @@ fn ctrl_c_stops_training_cleanly_keeping_the_networks_the_summary_and_whole_log_
     assert!(summary["error"].as_str().unwrap().contains("stopped on request"), "{summary}");
     let steps = summary["steps"].as_u64().unwrap();
     assert!(steps > 0 && steps < 200_000, "{summary}");
-    for f in ["actor.bpk", "critic.bpk", "encoder.bpk", "meta.json", "trainer.json", "env.bin", "td3_state.bin"] {
+    for f in ["actor.bpk", "critic.bpk", "encoder.bpk", "meta.json", "trainer.bin", "env.bin", "td3_state.bin"] {
         assert!(out.join("checkpoints/resume").join(f).is_file(), "{f}");
     }
     // Every log line is whole: as many fields as the header.
@@ -234,7 +234,7 @@ fn rss_kib(pid: u32) -> u64 {
 
 /// A scaled soak: `quaid train` driving `quaid twin` through Mosquitto. Neither process's memory
 /// grows by 10 % or more over the 30 s after the replay buffer is full and updates have begun.
-/// (Longer runs: RELIABILITY.md.)
+/// `QUAID_SOAK_S=3600` soaks an hour instead, printing both RSS every minute (RELIABILITY.md).
 #[test]
 fn a_soak_through_mosquitto_holds_both_processes_memory_steady() {
     let broker = Broker::start();
@@ -243,7 +243,8 @@ fn a_soak_through_mosquitto_holds_both_processes_memory_steady() {
     let dir = std::env::temp_dir().join(format!("quaid-soak-{}", std::process::id()));
     std::fs::remove_dir_all(&dir).ok();
     std::fs::create_dir_all(&dir).unwrap();
-    let run = "[run]\nepisode_steps = 200\nwarmup_steps = 500\nreplay_capacity = 2000\ntest_every = 10\n[td3]\nhidden = [32, 32]\nbatch_size = 32\n[encoder]\nhidden = 8\n";
+    let soak_s: u64 = std::env::var("QUAID_SOAK_S").map_or(30, |s| s.parse().expect("QUAID_SOAK_S: seconds"));
+    let run = "[run]\nepisodes = 1000000\nepisode_steps = 200\nwarmup_steps = 500\nreplay_capacity = 2000\ntest_every = 10\n[td3]\nhidden = [32, 32]\nbatch_size = 32\n[encoder]\nhidden = 8\n";
     let mut trainer = spawn_trainer(&broker, robot, run, &dir);
     // Measured from when the replay buffer is full and updates, test rounds and a periodic
     // checkpoint (5000 steps) have all run once — 30 training episodes, 6000 steps — whatever
@@ -255,14 +256,20 @@ fn a_soak_through_mosquitto_holds_both_processes_memory_steady() {
         std::thread::sleep(Duration::from_millis(100));
     }
     let early = (rss_kib(trainer.id()), rss_kib(twin.id()));
-    std::thread::sleep(Duration::from_secs(30));
+    let began = Instant::now();
+    while began.elapsed() < Duration::from_secs(soak_s) {
+        std::thread::sleep(Duration::from_secs(soak_s.min(60)));
+        if soak_s > 60 {
+            eprintln!("soak {:>5.0} s: RSS trainer {} KiB, twin {} KiB, {} training episodes", began.elapsed().as_secs_f64(), rss_kib(trainer.id()), rss_kib(twin.id()), rows());
+        }
+    }
     let late = (rss_kib(trainer.id()), rss_kib(twin.id()));
     let steps = std::fs::read_to_string(dir.join("run/episodes.csv")).unwrap().lines().count();
     signal(&trainer, "INT");
     exit_within(&mut trainer, Duration::from_secs(10));
     signal(&twin, "TERM");
     exit_within(&mut twin, WAIT);
-    eprintln!("RSS trainer {} → {} KiB, twin {} → {} KiB over 30 s ({steps} episode rows)", early.0, late.0, early.1, late.1);
+    eprintln!("RSS trainer {} → {} KiB, twin {} → {} KiB over {soak_s} s ({steps} episode rows)", early.0, late.0, early.1, late.1);
     assert!(steps > 20, "the soak hardly ran: {steps} episodes");
     assert!((late.0 as f64) < 1.1 * early.0 as f64, "the trainer grew from {} to {} KiB", early.0, late.0);
     assert!((late.1 as f64) < 1.1 * early.1 as f64, "the twin grew from {} to {} KiB", early.1, late.1);

@@ -530,7 +530,7 @@ fn a_broker_gone_for_good_stops_the_run_after_the_outage_limit_with_the_networks
     let waited = killed.elapsed();
     assert!(err.contains("stayed down") && err.contains("outage_limit_s"), "{err}");
     assert!(waited >= Duration::from_secs(2) && waited < Duration::from_secs(10), "gave up after {waited:?}");
-    assert!(out.join("checkpoints/interrupted/actor.bpk").is_file());
+    assert!(out.join("checkpoints/resume/actor.bpk").is_file() && out.join("checkpoints/resume/env.bin").is_file());
     drop(device);
     std::fs::remove_dir_all(out).ok();
 }
@@ -602,4 +602,53 @@ fn checkpoints_are_saved_every_n_steps_between_test_rounds() {
     assert!((800..880).contains(&step), "latest saved at step {step}");
     quaid_learner::checkpoint::verify(&out.join("checkpoints/latest")).unwrap();
     std::fs::remove_dir_all(out).ok();
+}
+
+/// `quaid train --resume` on a finished run trains it on to a new total, in both schedules; a
+/// damaged resumable checkpoint falls back to the one before (and, in the sync schedule, the
+/// run from there is the same run again); with both damaged the error names what is wrong.
+#[test]
+fn a_finished_run_goes_on_to_a_new_total_and_a_damaged_resume_checkpoint_falls_back() {
+    use quaid_learner::config::Schedule;
+    for schedule in [Schedule::Sync, Schedule::Concurrent] {
+        let mut config = config(TWIN_SHORT);
+        config.run.schedule = schedule;
+        let (out, first) = twin_run(&config, &format!("more-{schedule:?}"));
+        assert_eq!(first.steps, 200);
+        let go_on = |steps: u64| {
+            let link = open_link(&config.link, seeded_twin(&config)).unwrap();
+            let mut env = RobotEnv::new(link, &config, &quaid_learner::twin::robot_config(&config).unwrap(), Duration::from_secs(2)).unwrap();
+            quaid_learner::resume(&config, &mut env, &out, &TrainOptions { steps: Some(steps), ..Default::default() })
+        };
+        let more = go_on(400).unwrap();
+        assert_eq!((more.steps, more.transitions), (400, 400), "{schedule:?}");
+        let updates = std::fs::read_to_string(out.join("updates.csv")).unwrap();
+        assert_eq!(updates.lines().count() as u64, more.updates + 1, "{schedule:?}: one row per update, the header, nothing twice");
+        let rows: Vec<u64> = updates.lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
+        assert_eq!(rows, (1..=more.updates).collect::<Vec<_>>(), "{schedule:?}: update numbers run on");
+        let episodes = std::fs::read_to_string(out.join("episodes.csv")).unwrap();
+        // One flipped byte in the newest resumable checkpoint: the one before (at step 200) is used.
+        let env_bin = out.join("checkpoints/resume/env.bin");
+        let mut bytes = std::fs::read(&env_bin).unwrap();
+        bytes[10] ^= 0x10;
+        std::fs::write(&env_bin, &bytes).unwrap();
+        let again = go_on(400).unwrap();
+        assert_eq!(again.steps, 400);
+        if schedule == Schedule::Sync {
+            assert_eq!(std::fs::read_to_string(out.join("episodes.csv")).unwrap(), episodes, "from step 200 again: the same run");
+            assert_eq!(std::fs::read_to_string(out.join("updates.csv")).unwrap(), updates);
+        }
+        // Both damaged (the newest was rewritten by the run just made; cut its trainer.bin,
+        // and the one before's env.bin).
+        let trainer = out.join("checkpoints/resume/trainer.bin");
+        let len = std::fs::metadata(&trainer).unwrap().len();
+        std::fs::File::options().write(true).open(&trainer).unwrap().set_len(len / 2).unwrap();
+        let prev_env = out.join("checkpoints/resume.prev/env.bin");
+        let mut bytes = std::fs::read(&prev_env).unwrap();
+        bytes[20] ^= 0x10;
+        std::fs::write(&prev_env, &bytes).unwrap();
+        let err = format!("{:#}", go_on(600).unwrap_err());
+        assert!(err.contains("cannot be resumed") && err.contains("trainer.bin is damaged") && err.contains("env.bin is damaged"), "{err}");
+        std::fs::remove_dir_all(out).ok();
+    }
 }
