@@ -322,6 +322,10 @@ impl Agent for Explorer<'_> {
         if self.stop.is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed)) {
             return Err(crate::LearnerError::Stopped.into());
         }
+        // A custom environment (or a bug) handing over NaN: caught before it is stored.
+        if !r.is_finite() || !s2.iter().all(|v| v.is_finite()) {
+            return Err(crate::LearnerError::NonFinite(format!("the environment's step {} gave reward {r} and observation {s2:?}; nothing of it was stored", *self.step + 1)).into());
+        }
         *self.step += 1;
         self.learner.observe(s, a, r, s2, done, *self.step)
     }

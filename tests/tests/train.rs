@@ -652,3 +652,50 @@ fn a_finished_run_goes_on_to_a_new_total_and_a_damaged_resume_checkpoint_falls_b
         std::fs::remove_dir_all(out).ok();
     }
 }
+
+/// An environment that hands over a NaN reward, then a NaN observation: the run stops in that
+/// step with an error saying so, nothing of it is stored, and what was learned before is saved.
+#[test]
+fn a_non_finite_reward_or_observation_stops_the_run_before_it_is_stored() {
+    for poison in ["reward", "observation"] {
+        let config = config(SMALL);
+        let out = out_dir(&format!("nan-{poison}"));
+        struct Poisoned(Reach, usize, &'static str);
+        impl Environment for Poisoned {
+            fn obs_dim(&self) -> usize {
+                2
+            }
+            fn act_dim(&self) -> usize {
+                2
+            }
+            fn metrics(&self) -> &'static [(&'static str, Agg)] {
+                self.0.metrics()
+            }
+            fn reset(&mut self, kind: EpisodeKind) -> Result<Vec<f32>> {
+                self.0.reset(kind)
+            }
+            fn step(&mut self, a: &[f32]) -> Result<Step> {
+                self.1 += 1;
+                let mut step = self.0.step(a)?;
+                if self.1 == 500 {
+                    match self.2 {
+                        "reward" => step.reward = f32::NAN,
+                        _ => step.obs[1] = f32::INFINITY,
+                    }
+                }
+                Ok(step)
+            }
+        }
+        let mut env = Poisoned(Reach { x: [0.0; 2], rng: 3 }, 0, poison);
+        let err = train(&config, &mut env, &out, &TrainOptions::default()).unwrap_err();
+        assert!(matches!(err.downcast_ref::<quaid_learner::LearnerError>(), Some(quaid_learner::LearnerError::NonFinite(_))), "{poison}: {err:#}");
+        assert!(format!("{err:#}").contains("nothing of it was stored"), "{err:#}");
+        let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+        assert_eq!(summary["transitions"], summary["steps"], "{summary}");
+        assert!(summary["steps"].as_u64().unwrap() < 500, "{summary}");
+        let actor = quaid_models::td3::load_actor(&config.td3, 2 + 8, 2, &out.join("checkpoints/interrupted"), &quaid_models::burn::prelude::Device::flex()).unwrap();
+        let action = quaid_models::td3::act(&actor, &[0.1; 10], &quaid_models::burn::prelude::Device::flex());
+        assert!(action.iter().all(|a| a.is_finite()), "{action:?}");
+        std::fs::remove_dir_all(out).ok();
+    }
+}
