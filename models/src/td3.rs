@@ -215,9 +215,12 @@ impl Td3 {
         let nets = self.nets.as_ref().expect("networks present between updates");
         match &self.fused {
             None => Nets { actor: nets.actor.clone(), critic: nets.critic.clone(), actor_target: nets.actor_target.clone(), critic_target: nets.critic_target.clone() },
+            // Plain modules: parameters made on the autodiff device register with its graph, and
+            // a graph that never runs backward keeps them (≈ 20 kB per checkpoint, found by a
+            // soak). The fused update does not train these; they are for reading and saving.
             Some(f) => Nets {
-                actor: fused::actor_into(nets.actor.clone(), &f.actor),
-                critic: fused::critic_into(nets.critic.clone(), &f.q1, &f.q2),
+                actor: fused::actor_into(nets.actor.valid(), &f.actor),
+                critic: fused::critic_into(nets.critic.valid(), &f.q1, &f.q2),
                 actor_target: fused::actor_into(nets.actor_target.clone(), &f.actor_target),
                 critic_target: fused::critic_into(nets.critic_target.clone(), &f.q1_target, &f.q2_target),
             },
