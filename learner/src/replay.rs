@@ -27,6 +27,8 @@ struct Log {
     transitions: u64,
     /// A write failed (disk full…): the next sync says so.
     failed: Option<std::io::Error>,
+    /// One row's bytes, reused for every push.
+    row: Vec<u8>,
 }
 
 pub struct Replay {
@@ -67,7 +69,7 @@ impl Replay {
     /// Logs every transition stored from now on to a new file at `path`.
     pub fn log_to(&mut self, path: &Path) -> Result<()> {
         let file = File::create(path).with_context(|| format!("creating the replay log {}", path.display()))?;
-        self.log = Some(Log { file: BufWriter::with_capacity(1 << 20, file), crc: crc32fast::Hasher::new(), transitions: 0, failed: None });
+        self.log = Some(Log { file: BufWriter::with_capacity(1 << 20, file), crc: crc32fast::Hasher::new(), transitions: 0, failed: None, row: Vec::new() });
         Ok(())
     }
 
@@ -113,7 +115,7 @@ impl Replay {
         let end = mark.transitions * row as u64;
         file.set_len(end).with_context(|| format!("cutting the replay log {}", path.display()))?;
         file.seek(std::io::SeekFrom::Start(end))?;
-        self.log = Some(Log { file: BufWriter::with_capacity(1 << 20, file), crc, transitions: mark.transitions, failed: None });
+        self.log = Some(Log { file: BufWriter::with_capacity(1 << 20, file), crc, transitions: mark.transitions, failed: None, row: Vec::new() });
         Ok(())
     }
 
@@ -136,14 +138,14 @@ impl Replay {
         self.next = (i + 1) % self.capacity;
         self.len = (self.len + 1).min(self.capacity);
         if let Some(log) = &mut self.log {
-            let mut row = Vec::with_capacity(4 * (2 * o + a + 2));
+            log.row.clear();
             for v in obs.iter().chain(act).chain(&[rew]).chain(next_obs).chain(&[done as u8 as f32]) {
-                row.extend_from_slice(&v.to_le_bytes());
+                log.row.extend_from_slice(&v.to_le_bytes());
             }
-            log.crc.update(&row);
+            log.crc.update(&log.row);
             log.transitions += 1;
             // A failed write shows at the next sync (a checkpoint), which then fails loudly.
-            if let Err(e) = log.file.write_all(&row) {
+            if let Err(e) = log.file.write_all(&log.row) {
                 log.failed.get_or_insert(e);
             }
         }
