@@ -54,6 +54,13 @@ pub struct RunConfig {
     #[serde(default)]
     pub checkpoint_every_steps: u64,
     pub test_heading_offsets_deg: Vec<f64>,
+    /// Keep the checkpoints of the best `candidates` test rounds (`checkpoints/candidates/`);
+    /// 0: none, and no selection.
+    pub candidates: usize,
+    /// At the end of a run, test each candidate again for this many rounds (no exploration, on
+    /// the environment that trained it) and copy the one with the best mean return to
+    /// `checkpoints/selected`; 0: no selection. Not in the paper (it takes the best test round).
+    pub selection_rounds: usize,
     pub backend: Backend,
     /// What a training episode does when the robot leaves the platform and is put back.
     pub after_exit: AfterExit,
@@ -203,6 +210,7 @@ impl TrainConfig {
         ensure!(r.test_every > 0, "run.test_every must be at least 1");
         ensure!(!r.test_heading_offsets_deg.is_empty(), "run.test_heading_offsets_deg must list at least one heading offset");
         ensure!(r.test_heading_offsets_deg.iter().all(|d| d.is_finite()), "run.test_heading_offsets_deg must be finite numbers");
+        ensure!(r.selection_rounds == 0 || r.candidates > 0, "run.selection_rounds = {} needs candidates to select from (run.candidates is 0)", r.selection_rounds);
         let h = &self.heading;
         let angle = |name: &str, v: f64| {
             ensure!(v.is_finite() && (0.0..=180.0).contains(&v), "heading.{name} must be in [0, 180] degrees, got {v}");

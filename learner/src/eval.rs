@@ -70,3 +70,93 @@ pub fn evaluate(config: &TrainConfig, env: &mut dyn Environment, checkpoint: &Pa
     };
     Ok(Evaluation { checkpoint: checkpoint.to_path_buf(), heading_offsets_deg: offsets_deg.to_vec(), rounds: all, mean })
 }
+
+/// Where a run keeps the checkpoints of its best test rounds (`step-<N>`, N the round's step).
+pub const CANDIDATES_DIR: &str = "checkpoints/candidates";
+/// Where the candidate chosen by [`select`] is copied.
+pub const SELECTED_DIR: &str = "checkpoints/selected";
+
+/// The steps of the best `k` rounds of `curve` by mean return (the earlier of equal ones).
+pub(crate) fn candidate_steps(curve: &[TestRound], k: usize) -> Vec<u64> {
+    let mut order: Vec<&TestRound> = curve.iter().collect();
+    order.sort_by(|a, b| b.mean_return.total_cmp(&a.mean_return));
+    order.iter().take(k).map(|r| r.after_step).collect()
+}
+
+pub(crate) fn candidate_dir(run: &Path, step: u64) -> PathBuf {
+    run.join(CANDIDATES_DIR).join(format!("step-{step}"))
+}
+
+/// Removes every candidate checkpoint of `run` (with its `.prev`, `.tmp`) whose step is not in
+/// `keep`. Candidates are only removed here, so a resumable checkpoint's list is always on disk.
+pub(crate) fn prune_candidates(run: &Path, keep: &[u64]) -> Result<()> {
+    let dir = run.join(CANDIDATES_DIR);
+    let Ok(entries) = std::fs::read_dir(&dir) else { return Ok(()) };
+    for entry in entries {
+        let entry = entry?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let step = name.strip_prefix("step-").and_then(|s| s.split('.').next()).and_then(|s| s.parse::<u64>().ok());
+        if step.is_none_or(|s| !keep.contains(&s)) {
+            std::fs::remove_dir_all(entry.path()).with_context(|| format!("removing {}", entry.path().display()))?;
+        }
+    }
+    Ok(())
+}
+
+/// One candidate of a selection: its training test round and its mean over the new rounds.
+#[derive(Clone, Debug, Serialize)]
+pub struct Candidate {
+    pub test: TestRound,
+    pub retest: TestRound,
+}
+
+/// Tests every candidate of `run` (`checkpoints/candidates/`) again for `rounds` rounds on
+/// `env`, writes `run/selection.csv` and copies the one with the best mean return to
+/// `checkpoints/selected`. Returns the candidates in step order and the index of the chosen.
+pub fn select(config: &TrainConfig, env: &mut dyn Environment, run: &Path, rounds: usize, progress: bool) -> Result<(Vec<Candidate>, usize)> {
+    let dir = run.join(CANDIDATES_DIR);
+    let mut steps: Vec<u64> = std::fs::read_dir(&dir)
+        .with_context(|| format!("{} has no candidate checkpoints (run.candidates = 0 when it trained?)", run.display()))?
+        .filter_map(|e| e.ok()?.file_name().to_str()?.strip_prefix("step-")?.parse().ok())
+        .collect();
+    steps.sort_unstable();
+    anyhow::ensure!(!steps.is_empty(), "{} holds no candidate checkpoints", dir.display());
+    let offsets = &config.run.test_heading_offsets_deg;
+    let mut candidates = Vec::new();
+    for &step in &steps {
+        let path = candidate_dir(run, step);
+        let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path.join("meta.json")).with_context(|| format!("reading {}/meta.json", path.display()))?)?;
+        let test: TestRound = serde_json::from_value(meta["test"].clone()).with_context(|| format!("{}/meta.json names no test round", path.display()))?;
+        let mut retest = evaluate(config, env, &path, offsets, rounds)?.mean;
+        retest.after_step = step;
+        if progress {
+            eprintln!("candidate after step {step:>7}: test return {:>7.2}, over {rounds} new rounds {:>7.2} ({})", test.mean_return, retest.mean_return, brief(&retest));
+        }
+        candidates.push(Candidate { test, retest });
+    }
+    let chosen = (0..candidates.len()).max_by(|&a, &b| candidates[a].retest.mean_return.total_cmp(&candidates[b].retest.mean_return).then(b.cmp(&a))).expect("candidates");
+    let from = crate::checkpoint::verified(&candidate_dir(run, steps[chosen]))?;
+    crate::checkpoint::write_checkpoint(&run.join(SELECTED_DIR), |tmp| {
+        for entry in std::fs::read_dir(&from)? {
+            let entry = entry?;
+            if entry.file_type()?.is_file() && entry.file_name() != "checksums.json" {
+                std::fs::copy(entry.path(), tmp.join(entry.file_name()))?;
+            }
+        }
+        Ok(())
+    })
+    .context("copying the selected candidate")?;
+    let names: Vec<&str> = candidates[0].retest.metrics.iter().map(|(n, _)| n.as_str()).collect();
+    let mut csv = format!("step,test_return,selected,mean_return,{}\n", names.join(","));
+    for (i, c) in candidates.iter().enumerate() {
+        let metrics: Vec<String> = c.retest.metrics.iter().map(|(_, v)| format!("{v:.6}")).collect();
+        csv.push_str(&format!("{},{:.6},{},{:.6},{}\n", c.retest.after_step, c.test.mean_return, u8::from(i == chosen), c.retest.mean_return, metrics.join(",")));
+    }
+    std::fs::write(run.join("selection.csv"), csv).context("writing selection.csv")?;
+    Ok((candidates, chosen))
+}
+
+fn brief(r: &TestRound) -> String {
+    let get = |n: &str| r.metrics.iter().find(|(k, _)| k == n).map_or(f64::NAN, |(_, v)| *v);
+    format!("{:.2} m, |yaw error| {:.1}°", get("distance_m"), get("yaw_error_abs_rad").to_degrees())
+}

@@ -28,6 +28,6 @@ pub use config::TrainConfig;
 pub use error::LearnerError;
 pub use env::{Environment, RobotEnv};
 pub use episode::{EpisodeRecord, TestRound};
-pub use eval::{Evaluation, evaluate};
+pub use eval::{Candidate, Evaluation, evaluate, select};
 pub use learner::{LearnerService, PolicySnapshots, TransitionSender};
 pub use train::{RunSummary, TrainOptions, resume, train};

@@ -29,6 +29,19 @@ enum Command {
     Twin(TwinArgs),
     /// Run a saved policy without exploration and report the test-round figures.
     Eval(EvalArgs),
+    /// Test a finished run's candidate checkpoints (its best test rounds) again and copy the best
+    /// by mean return to RUN/checkpoints/selected (what a run does when it ends, on the twin or
+    /// robot that trained it; this uses a twin of --seed, or the run's robot).
+    Select {
+        /// The run directory.
+        run: PathBuf,
+        /// Rounds of test episodes per candidate (default: the run's run.selection_rounds).
+        #[arg(long)]
+        rounds: Option<usize>,
+        /// Seed of the twin (default 2000: neither a training nor an evaluation seed).
+        #[arg(long, default_value_t = 2000)]
+        seed: u64,
+    },
     /// Follow a course with a saved policy or the scripted walker (a new heading toward the
     /// next waypoint every period_s) and write validation.json, trajectory.csv and its picture.
     Validate(ValidateArgs),
@@ -223,6 +236,7 @@ fn main() -> Result<()> {
         Command::Train(args) => train(args),
         Command::Twin(args) => twin(args),
         Command::Eval(args) => eval(args),
+        Command::Select { run, rounds, seed } => select(&run, rounds, seed),
         Command::Summarize { runs } => {
             // A run still going (or failed) has no summary yet: say so and leave it out.
             let figures: Vec<_> = runs
@@ -373,6 +387,21 @@ fn eval(args: EvalArgs) -> Result<()> {
     Ok(())
 }
 
+fn select(run: &std::path::Path, rounds: Option<usize>, seed: u64) -> Result<()> {
+    let config = TrainConfig::load(&run.join("config.toml")).with_context(|| format!("{} holds no run", run.display()))?;
+    let rounds = rounds.unwrap_or(config.run.selection_rounds);
+    anyhow::ensure!(rounds > 0, "--rounds must be at least 1 (the run's run.selection_rounds is 0)");
+    let mut twin = twin_config(&config)?;
+    twin.seed = seed;
+    let link = open_link(&config, twin).context("opening the link to the robot")?;
+    let mut env = RobotEnv::new(link, &config, &robot_config(&config)?, config.link.telemetry_timeout())?;
+    let (candidates, chosen) = quaid_learner::select(&config, &mut env, run, rounds, true)?;
+    let c = &candidates[chosen];
+    println!("selected the candidate after step {} (test return {:.2}): over {rounds} new rounds {}", c.retest.after_step, c.test.mean_return, describe(&c.retest));
+    println!("written: {}, {}", run.join(quaid_learner::eval::SELECTED_DIR).display(), run.join("selection.csv").display());
+    Ok(())
+}
+
 /// A test round in one line: return, distance, |yaw error|, interventions by kind.
 fn describe(r: &quaid_learner::TestRound) -> String {
     let get = |n: &str| r.metrics.iter().find(|(k, _)| k == n).map_or(f64::NAN, |(_, v)| *v);
@@ -439,6 +468,9 @@ fn train(args: TrainArgs) -> Result<()> {
     );
     if let Some(best) = &summary.best {
         println!("best test (after step {}): {}", best.after_step, describe(best));
+    }
+    if let Some(selected) = &summary.selected {
+        println!("selected (checkpoints/selected, after step {}), over {} new rounds: {}", selected.after_step, config.run.selection_rounds, describe(selected));
     }
     let counters = env.counters();
     println!(

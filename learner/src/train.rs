@@ -22,6 +22,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::{Schedule, TrainConfig};
 use crate::env::{EpisodeKind, Environment};
 use crate::episode::{Agent, TestRound, run_episode, test_round};
+use crate::eval::{candidate_dir, candidate_steps, prune_candidates, select};
 use crate::checkpoint::{write_checkpoint, write_meta};
 use crate::learner::{Learner, LearnerState, SyncLearner};
 use crate::logs::{Covered, csv, csv_resumed, learning_curve, write_episode, write_row};
@@ -52,6 +53,9 @@ pub struct RunSummary {
     pub steps_per_s: f64,
     pub best: Option<TestRound>,
     pub last: Option<TestRound>,
+    /// The candidate chosen at the end (`checkpoints/selected`): its mean over the new rounds,
+    /// `after_step` the step it was saved at.
+    pub selected: Option<TestRound>,
     /// Transitions in the replay buffer at the end: = steps while it has room (a step is
     /// counted when its transition is stored; one cut short by an outage is neither).
     pub transitions: u64,
@@ -89,7 +93,8 @@ pub const REPLAY_LOG: &str = "replay.log";
 const UPDATES_HEADER: &str = "update,step,critic_loss,actor_loss,q_mean";
 
 /// Trains on `env` and writes the run into `out`: `config.toml`, `episodes.csv`, `updates.csv`,
-/// `tests.csv`, `replay.log`, `checkpoints/{best,latest,resume}/`, `summary.json`.
+/// `tests.csv`, `replay.log`, `checkpoints/{best,latest,resume,candidates,selected}/`,
+/// `selection.csv`, `summary.json`.
 pub fn train(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &TrainOptions) -> Result<RunSummary> {
     std::fs::create_dir_all(out).with_context(|| format!("creating the run directory {}", out.display()))?;
     std::fs::write(out.join("config.toml"), toml::to_string(&config.for_saving())?).context("saving the resolved configuration")?;
@@ -160,6 +165,8 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &Tr
             let sync = SyncLearner::resumed(td3, replay, progress.learner.clone(), Box::new(updates_csv), config.clone());
             let episodes = csv_resumed(out, "episodes.csv", Covered::Bytes(progress.episodes_csv_bytes))?;
             let tests = csv_resumed(out, "tests.csv", Covered::Bytes(progress.tests_csv_bytes))?;
+            // Candidates saved after the checkpoint are saved again, as they were.
+            prune_candidates(out, &candidate_steps(&progress.curve, config.run.candidates))?;
             (sync, episodes, tests, progress)
         }
     };
@@ -201,6 +208,8 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &Tr
             write_meta(tmp, p.step, updates, encoder.hidden(), p.last.as_ref())
         })
         .context("saving the resumable checkpoint")?;
+        // Candidates that left the best few go only once a checkpoint no longer lists them.
+        prune_candidates(out, &candidate_steps(&p.curve, config.run.candidates))?;
         Ok(true)
     };
     let mut run = || -> Result<()> {
@@ -233,6 +242,9 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &Tr
                     learner.save(&out.join("checkpoints/best"), &encoder, step, Some(&round))?;
                     p.best = Some(round.clone());
                 }
+                if candidate_steps(&p.curve, config.run.candidates).contains(&step) {
+                    learner.save(&candidate_dir(out, step), &encoder, step, Some(&round))?;
+                }
                 let line = format!(
                     "step {step:>7}  test return {:>8.2}{}  {}",
                     round.mean_return,
@@ -263,7 +275,7 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &Tr
     let summary = |p: &Progress, updates: u64, transitions: u64, error: Option<String>| {
         let wall_s = p.wall_s + began.elapsed().as_secs_f64();
         let steps_per_s = (p.step - first_step) as f64 / began.elapsed().as_secs_f64();
-        RunSummary { steps: p.step, episodes: p.episode, updates, wall_s, steps_per_s, best: p.best.clone(), last: p.last.clone(), transitions, out: out.to_path_buf(), error }
+        RunSummary { steps: p.step, episodes: p.episode, updates, wall_s, steps_per_s, best: p.best.clone(), last: p.last.clone(), selected: None, transitions, out: out.to_path_buf(), error }
     };
     if let Err(e) = outcome {
         // The robot or the link failed, or a stop was asked for: keep everything, say where.
@@ -292,7 +304,17 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &Tr
     }
     bar.finish_and_clear();
     let (updates, transitions) = learner.finish()?;
-    let summary = summary(&p, updates, transitions, None);
+    let mut summary = summary(&p, updates, transitions, None);
+    if config.run.selection_rounds > 0 && !p.curve.is_empty() {
+        prune_candidates(out, &candidate_steps(&p.curve, config.run.candidates))?;
+        let rounds = config.run.selection_rounds;
+        if options.progress || options.bar.is_some() {
+            eprintln!("{}selecting among the best {} test rounds' checkpoints: {rounds} new rounds each", options.bar.as_ref().map(|b| b.prefix()).unwrap_or_default(), config.run.candidates);
+        }
+        let (candidates, chosen) = select(config, env, out, rounds, options.progress)
+            .with_context(|| format!("training finished and is saved in {}, but selecting among its candidates failed (again: `quaid select {}`)", out.display(), out.display()))?;
+        summary.selected = Some(candidates[chosen].retest.clone());
+    }
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
     Ok(summary)
 }
