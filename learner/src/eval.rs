@@ -97,7 +97,9 @@ pub(crate) fn prune_candidates(run: &Path, keep: &[u64]) -> Result<()> {
         let name = entry.file_name().to_string_lossy().into_owned();
         let step = name.strip_prefix("step-").and_then(|s| s.split('.').next()).and_then(|s| s.parse::<u64>().ok());
         if step.is_none_or(|s| !keep.contains(&s)) {
-            std::fs::remove_dir_all(entry.path()).with_context(|| format!("removing {}", entry.path().display()))?;
+            let path = entry.path();
+            let removed = if entry.file_type()?.is_dir() { std::fs::remove_dir_all(&path) } else { std::fs::remove_file(&path) };
+            removed.with_context(|| format!("removing {}", path.display()))?;
         }
     }
     Ok(())
@@ -159,4 +161,32 @@ pub fn select(config: &TrainConfig, env: &mut dyn Environment, run: &Path, round
 fn brief(r: &TestRound) -> String {
     let get = |n: &str| r.metrics.iter().find(|(k, _)| k == n).map_or(f64::NAN, |(_, v)| *v);
     format!("{:.2} m, |yaw error| {:.1}°", get("distance_m"), get("yaw_error_abs_rad").to_degrees())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn round(after_step: u64, mean_return: f64) -> TestRound {
+        TestRound { after_step, mean_return, metrics: Vec::new() }
+    }
+
+    #[test]
+    fn the_candidates_are_the_best_rounds_and_only_others_are_pruned() {
+        let curve = [round(10, 1.0), round(20, 3.0), round(30, 2.0), round(40, 3.0), round(50, -1.0)];
+        assert_eq!(candidate_steps(&curve, 3), vec![20, 40, 30], "equal returns: the earlier first");
+        assert_eq!(candidate_steps(&curve, 9).len(), 5);
+        assert!(candidate_steps(&curve, 0).is_empty());
+        let run = std::env::temp_dir().join(format!("quaid-prune-{}", std::process::id()));
+        for name in ["step-20", "step-30", "step-30.prev", "step-50", "step-50.tmp", "junk"] {
+            std::fs::create_dir_all(run.join(CANDIDATES_DIR).join(name)).unwrap();
+        }
+        std::fs::write(run.join(CANDIDATES_DIR).join("step-50.encoder.bpk"), b"").unwrap();
+        prune_candidates(&run, &[20, 30]).unwrap();
+        let mut left: Vec<String> = std::fs::read_dir(run.join(CANDIDATES_DIR)).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+        left.sort();
+        assert_eq!(left, ["step-20", "step-30", "step-30.prev"]);
+        std::fs::remove_dir_all(run).unwrap();
+        prune_candidates(&std::env::temp_dir().join("quaid-no-such-run"), &[]).unwrap();
+    }
 }

@@ -299,6 +299,7 @@ test_every = 10
 test_heading_offsets_deg = [0.0, 90.0]
 replay_capacity = 15000
 checkpoint_every_steps = 1000
+selection_rounds = 3
 [encoder]
 hidden = 8
 [td3]
@@ -380,6 +381,19 @@ fn a_run_killed_ten_times_and_resumed_each_time_ends_as_if_it_never_stopped() {
     for f in ["td3_state.bin", "env.bin"] {
         files.push(format!("checkpoints/resume/{f}"));
     }
+    // The same test rounds' checkpoints are the candidates (those written after a checkpoint and
+    // those that left the best five since are gone), and the same one is selected.
+    let candidates = |run: &std::path::Path| {
+        let mut names: Vec<String> = std::fs::read_dir(run.join("checkpoints/candidates")).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+        names.sort();
+        names
+    };
+    assert_eq!(candidates(&whole).len(), 5, "{:?}", candidates(&whole));
+    assert_eq!(candidates(&whole), candidates(&killed));
+    for name in candidates(&whole) {
+        files.push(format!("checkpoints/candidates/{name}/actor.bpk"));
+    }
+    files.extend(["checkpoints/selected/actor.bpk".into(), "selection.csv".into()]);
     for f in &files {
         let (a, b) = (without_param_ids(&whole.join(f)), without_param_ids(&killed.join(f)));
         assert!(a == b, "{f} differs between the uninterrupted run ({} bytes) and the killed one ({} bytes)", a.len(), b.len());

@@ -129,6 +129,29 @@ fn r_td3_learns_to_reach_a_point() {
     let eval = quaid_learner::evaluate(&config, &mut fresh, &out.join("checkpoints/best"), offsets, 2).unwrap();
     assert!((eval.mean.mean_return - best).abs() < 1e-4, "evaluated {} vs best test {best}", eval.mean.mean_return);
     assert_eq!(eval.rounds.len(), 2);
+    // The selection at the end: each of the best 5 test rounds' checkpoints tested again over
+    // 10 rounds. Here a test scores what its round scored, so the best round is selected.
+    let rounds = returns.len();
+    let mut top = returns.clone();
+    top.sort_by(|a, b| b.total_cmp(a));
+    let table = std::fs::read_to_string(out.join("selection.csv")).unwrap();
+    let rows: Vec<Vec<f64>> = table.lines().skip(1).map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect();
+    assert_eq!(rows.len(), rounds.min(5), "{table}");
+    let mut tested: Vec<f64> = rows.iter().map(|r| r[1]).collect();
+    tested.sort_by(|a, b| b.total_cmp(a));
+    for (t, r) in tested.iter().zip(&top) {
+        assert!((t - r).abs() < 1e-4, "the candidates are not the best test rounds: {table} vs {returns:?}");
+    }
+    for r in &rows {
+        assert!((r[1] - r[3]).abs() < 1e-4, "a candidate scored otherwise on its re-test: {table}");
+    }
+    let selected = summary.selected.expect("a selection");
+    assert_eq!(rows.iter().filter(|r| r[2] == 1.0).count(), 1, "{table}");
+    assert!((selected.mean_return - best).abs() < 1e-4, "selected {} vs best {best}", selected.mean_return);
+    let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("checkpoints/selected/meta.json")).unwrap()).unwrap();
+    assert_eq!(meta["step"].as_u64(), Some(selected.after_step));
+    let again = quaid_learner::evaluate(&config, &mut Reach { x: [0.0; 2], rng: 7 }, &out.join("checkpoints/selected"), offsets, 1).unwrap();
+    assert!((again.mean.mean_return - best).abs() < 1e-4, "checkpoints/selected is not the selected policy");
     std::fs::remove_dir_all(out).ok();
 }
 
@@ -188,6 +211,12 @@ fn a_short_run_on_the_twin_writes_logs_and_checkpoints_and_repeats_exactly() {
             assert!(a.join("checkpoints").join(ck).join(f).is_file(), "checkpoints/{ck}/{f}");
         }
     }
+    // Both test rounds' checkpoints are candidates; one of them is selected.
+    let candidates: Vec<String> = std::fs::read_dir(a.join("checkpoints/candidates")).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+    assert_eq!(candidates.len(), 2, "{candidates:?}");
+    assert!(a.join("checkpoints/selected/actor.bpk").is_file());
+    let selection = std::fs::read_to_string(a.join("selection.csv")).unwrap();
+    assert_eq!(selection.lines().count(), 3, "{selection}");
     let mut saved = TrainConfig::load(&a.join("config.toml")).unwrap();
     saved.link.base_dir = config.link.base_dir.clone();
     assert_eq!(saved, config, "the resolved configuration is saved and loads back");
@@ -195,6 +224,7 @@ fn a_short_run_on_the_twin_writes_logs_and_checkpoints_and_repeats_exactly() {
     let (b, _) = twin_run(&config, "twin-b");
     assert_eq!(episodes, std::fs::read_to_string(b.join("episodes.csv")).unwrap());
     assert_eq!(updates, std::fs::read_to_string(b.join("updates.csv")).unwrap());
+    assert_eq!(selection, std::fs::read_to_string(b.join("selection.csv")).unwrap());
     // Another seed, another run.
     let (c, _) = twin_run(&TrainConfig { seed: 1, ..config.clone() }, "twin-c");
     assert_ne!(episodes, std::fs::read_to_string(c.join("episodes.csv")).unwrap());
