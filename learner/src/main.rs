@@ -12,6 +12,12 @@ use quaid_learner::twin::{open_link, robot_config, twin_config};
 use quaid_robot::mqtt::{LinkConfig, LinkKind, TlsFiles};
 use quaid_sim::{Twin, TwinConfig};
 
+/// mimalloc, not glibc's malloc: the fused TD3 update allocates and frees a few MB per update,
+/// which glibc hands back to the OS and faults in again each time (the bf16 update ran 1.7×
+/// faster with mimalloc: BENCHMARKS.md).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Parser)]
 #[command(name = "quaid", version, about = "Train a low-cost servo quadruped to walk in a commanded direction, on its digital twin or on the real robot.")]
 struct Cli {

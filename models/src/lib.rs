@@ -6,6 +6,7 @@
 //! network initialisation happens under a process-wide lock after seeding the device, so the
 //! same seed gives the same networks and the same updates even when tests run in parallel.
 
+pub mod amx;
 pub mod encoder;
 mod fused;
 pub mod nets;

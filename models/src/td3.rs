@@ -52,6 +52,20 @@ pub enum UpdatePath {
     Fused,
     /// The fused update on one thread (for measuring what the second core adds).
     FusedOneThread,
+    /// The fused update with its matmuls' operands in bf16, on AMX where the CPU has it
+    /// (`crate::amx`; f32 accumulation): not the reference's numbers — tested to learn as well.
+    FusedBf16,
+    /// The same on one thread.
+    FusedBf16OneThread,
+}
+
+impl UpdatePath {
+    fn bf16(self) -> bool {
+        matches!(self, UpdatePath::FusedBf16 | UpdatePath::FusedBf16OneThread)
+    }
+    fn two_threads(self) -> bool {
+        matches!(self, UpdatePath::Fused | UpdatePath::FusedBf16)
+    }
 }
 
 impl Default for Td3Config {
@@ -172,7 +186,7 @@ impl Td3 {
         );
         let adam = AdamConfig::new().with_epsilon(config.adam_epsilon);
         let nets = Nets { actor_target: actor.valid(), critic_target: critic.valid(), actor, critic };
-        let fused = (config.update != UpdatePath::Burn).then(|| fused_from(&nets, obs_dim, act_dim, &config.hidden));
+        let fused = (config.update != UpdatePath::Burn).then(|| fused_from(&nets, obs_dim, act_dim, &config.hidden, config.update.bf16()));
         Self {
             fused,
             policy: nets.actor.valid(),
@@ -303,7 +317,7 @@ impl Td3 {
             c.adam_epsilon,
             c.tau as f32,
             actor_step,
-            c.update == UpdatePath::Fused,
+            c.update.two_threads(),
         );
         if actor_step {
             self.policy = fused::actor_into(self.policy.clone(), &nets.actor);
@@ -341,7 +355,7 @@ impl Td3 {
         self.policy = loaded.actor.valid();
         if self.fused.is_some() {
             // (The optimizers' moments are not in these files: they start afresh, as burn's do.)
-            self.fused = Some(fused_from(&loaded, self.obs_dim, self.act_dim, &self.config.hidden));
+            self.fused = Some(fused_from(&loaded, self.obs_dim, self.act_dim, &self.config.hidden, self.config.update.bf16()));
         }
         self.nets = Some(loaded);
         Ok(())
@@ -403,12 +417,12 @@ impl Td3 {
     }
 }
 
-fn fused_from(nets: &Nets, obs_dim: usize, act_dim: usize, hidden: &[usize]) -> FusedNets {
+fn fused_from(nets: &Nets, obs_dim: usize, act_dim: usize, hidden: &[usize], bf16: bool) -> FusedNets {
     let dims = |d_in: usize, d_out: usize| [&[d_in][..], hidden, &[d_out]].concat();
     let (q1, q2) = fused::critic_from(&nets.critic, dims(obs_dim + act_dim, 1));
     let (q1_target, q2_target) = fused::critic_from(&nets.critic_target, dims(obs_dim + act_dim, 1));
     let actor = fused::actor_from(&nets.actor, dims(obs_dim, act_dim));
-    FusedNets {
+    let mut nets = FusedNets {
         actor_adam: fused::Adam::new(actor.params.len()),
         critic_adam: fused::Adam::new(q1.params.len() + q2.params.len()),
         actor,
@@ -417,7 +431,11 @@ fn fused_from(nets: &Nets, obs_dim: usize, act_dim: usize, hidden: &[usize]) -> 
         actor_target: fused::actor_from(&nets.actor_target, dims(obs_dim, act_dim)),
         q1_target,
         q2_target,
+    };
+    for net in [&mut nets.actor, &mut nets.q1, &mut nets.q2, &mut nets.actor_target, &mut nets.q1_target, &mut nets.q2_target] {
+        net.bf16 = bf16;
     }
+    nets
 }
 
 /// Loads only the actor a [`Td3::save`] wrote (what running a policy needs: a shipped policy
@@ -559,6 +577,40 @@ mod tests {
                 assert!(max_diff(&reference.act(&[0.2; OBS]), &fused.act(&[0.2; OBS])) <= 1e-5);
             }
         }
+    }
+
+    /// The bf16 update is not the reference's arithmetic (≈ 3 digits per product): over 4 updates
+    /// of a fixed batch its losses stay within 1 % of the f32 fused update's and its parameter
+    /// steps point the same way (cosine > 0.98; 0.992 measured); it repeats bit for bit, on one
+    /// thread or two.
+    #[test]
+    fn the_bf16_update_follows_the_f32_one_and_repeats_exactly() {
+        let config = Td3Config { hidden: vec![64, 48], batch_size: 64, adam_epsilon: 1e-4, ..Td3Config::default() };
+        let run = |update: UpdatePath| {
+            let mut td3 = Td3::new(Td3Config { update, ..config.clone() }, OBS, ACT, 9, &Device::flex());
+            let start = [flat_params(&td3.actor()), flat_params(&td3.critic())].concat();
+            let stats: Vec<UpdateStats> = (0..4).map(|k| td3.update(&batch(64, k as f32))).collect();
+            let end = [flat_params(&td3.actor()), flat_params(&td3.critic())].concat();
+            (stats, start, end)
+        };
+        let (f32_stats, start, f32_end) = run(UpdatePath::Fused);
+        let (bf_stats, bf_start, bf_end) = run(UpdatePath::FusedBf16);
+        assert_eq!(start, bf_start);
+        for (k, (a, b)) in f32_stats.iter().zip(&bf_stats).enumerate() {
+            assert!((a.critic_loss - b.critic_loss).abs() <= 1e-2 * a.critic_loss.abs().max(1.0), "update {k}: {a:?} vs {b:?}");
+            assert!((a.q_mean - b.q_mean).abs() <= 1e-2 * a.q_mean.abs().max(1.0), "update {k}: {a:?} vs {b:?}");
+        }
+        let step = |end: &[f32]| end.iter().zip(&start).map(|(e, s)| f64::from(e - s)).collect::<Vec<f64>>();
+        let (x, y) = (step(&f32_end), step(&bf_end));
+        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(a, b)| a * b).sum::<f64>();
+        let cosine = dot(&x, &y) / (dot(&x, &x) * dot(&y, &y)).sqrt();
+        assert!(cosine > 0.98, "the bf16 steps point elsewhere: cosine {cosine}");
+        let (again, _, again_end) = run(UpdatePath::FusedBf16);
+        let (one, _, one_end) = run(UpdatePath::FusedBf16OneThread);
+        let losses = |s: &[UpdateStats]| s.iter().map(|s| s.critic_loss.to_bits()).collect::<Vec<u32>>();
+        assert_eq!((losses(&again), &again_end), (losses(&bf_stats), &bf_end), "bit for bit");
+        assert_eq!((losses(&one), &one_end), (losses(&bf_stats), &bf_end), "one thread or two: the same halves, summed in the same order");
+        eprintln!("bf16 on AMX: {}; cosine of the steps {cosine:.5}", crate::amx::available());
     }
 
     #[test]

@@ -155,6 +155,26 @@ fn r_td3_learns_to_reach_a_point() {
     std::fs::remove_dir_all(out).ok();
 }
 
+/// The bf16 update (`td3.update = "fused_bf16"`, on AMX where the CPU has it) learns the same
+/// task within the same budget as the f32 one; its runs repeat exactly.
+#[test]
+fn r_td3_with_the_bf16_update_learns_to_reach_a_point_too() {
+    let run = |name: &str, update: &str| {
+        let config = config(&format!("{SMALL}update = \"{update}\"\n"));
+        let out = out_dir(name);
+        let mut env = Reach { x: [0.0; 2], rng: 0x1234_5678 };
+        let summary = train(&config, &mut env, &out, &TrainOptions { steps: Some(3000), ..Default::default() }).unwrap();
+        let tests = std::fs::read_to_string(out.join("tests.csv")).unwrap();
+        std::fs::remove_dir_all(out).ok();
+        (summary.best.unwrap().mean_return, tests)
+    };
+    let (f32_best, _) = run("reach-f32", "fused");
+    let (bf16_best, tests) = run("reach-bf16", "fused_bf16");
+    assert!(bf16_best > -5.0, "the bf16 update did not learn the reaching task in 3000 steps: best {bf16_best:.2} (f32: {f32_best:.2}), {tests}");
+    assert!((bf16_best - f32_best).abs() < 2.0, "bf16 best {bf16_best:.2} vs f32 {f32_best:.2}");
+    assert_eq!(run("reach-bf16-again", "fused_bf16").1, tests, "bit for bit");
+}
+
 const TWIN_SHORT: &str = r#"
 [run]
 episodes = 4
