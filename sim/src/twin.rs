@@ -76,37 +76,31 @@ pub struct Twin {
     model: RobotModel,
     build: BuildParams,
     world: World,
-    servos: [Servo; NUM_SERVOS],
+    /// Everything else that changes as it runs (with `world.physics`, what a snapshot holds).
+    state: TwinState,
     /// Per-servo trim error (the horn's true offset from the nominal calibration), radians.
     trim_error_rad: [f32; NUM_SERVOS],
     command_latency_s: f64,
-    pending: VecDeque<PendingCommand>,
-    last_scheduled_s: f64,
-    last_cmd_seq: u64,
-    mocap: Mocap,
     imu: Option<Imu>,
     range: Option<RangeSensor>,
-    streams: Streams,
-    time_s: f64,
-    telemetry_seq: u64,
-    fallen_for_s: f64,
-    stuck_for_s: f64,
-    interventions: Vec<Intervention>,
-    stats: TwinStats,
     stand_rad: [f32; NUM_SERVOS],
     nominal_height_m: f32,
-    /// Servo pulses off: the motors apply no torque (e-stop or watchdog).
-    limp: bool,
 }
 
 /// Everything of a twin that changes as it runs (the rest is rebuilt from its configuration):
 /// rapier's whole world (bodies, joints, contacts and their warm-start impulses, islands, the
 /// broad phase), the servo and mocap models and every random stream.
 #[derive(Serialize, Deserialize)]
-struct Snapshot<W> {
+struct Snapshot<W, S> {
     /// The configuration and build the snapshot was taken with (a twin restores only its own).
     made_by: String,
     physics: W,
+    state: S,
+}
+
+/// The servo and mocap models, the command queue, every random stream and counter.
+#[derive(Serialize, Deserialize)]
+struct TwinState {
     servos: [Servo; NUM_SERVOS],
     pending: VecDeque<PendingCommand>,
     last_scheduled_s: f64,
@@ -119,6 +113,7 @@ struct Snapshot<W> {
     stuck_for_s: f64,
     interventions: Vec<Intervention>,
     stats: TwinStats,
+    /// Servo pulses off: the motors apply no torque (e-stop or watchdog).
     limp: bool,
 }
 
@@ -197,36 +192,38 @@ impl Twin {
         let imu = config.imu.enabled.then(|| Imu::new(config.imu.clone()));
         let range = config.range.enabled.then(|| RangeSensor::new(config.range.clone(), &config.platform));
         Ok(Self {
-            streams: Streams {
-                command: stream(seed, 1),
-                readback: stream(seed, 2),
-                mocap: stream(seed, 3),
-                imu: stream(seed, 4),
-                range: stream(seed, 5),
-                platform: stream(seed, 6),
-            },
             config,
             model,
             build,
             world,
-            servos,
             trim_error_rad,
             command_latency_s,
-            pending: VecDeque::new(),
-            last_scheduled_s: 0.0,
-            last_cmd_seq: 0,
-            mocap,
             imu,
             range,
-            time_s: 0.0,
-            telemetry_seq: 0,
-            fallen_for_s: 0.0,
-            stuck_for_s: 0.0,
-            interventions: Vec::new(),
-            stats: TwinStats::default(),
             stand_rad,
             nominal_height_m,
-            limp: false,
+            state: TwinState {
+                streams: Streams {
+                    command: stream(seed, 1),
+                    readback: stream(seed, 2),
+                    mocap: stream(seed, 3),
+                    imu: stream(seed, 4),
+                    range: stream(seed, 5),
+                    platform: stream(seed, 6),
+                },
+                servos,
+                pending: VecDeque::new(),
+                last_scheduled_s: 0.0,
+                last_cmd_seq: 0,
+                mocap,
+                time_s: 0.0,
+                telemetry_seq: 0,
+                fallen_for_s: 0.0,
+                stuck_for_s: 0.0,
+                interventions: Vec::new(),
+                stats: TwinStats::default(),
+                limp: false,
+            },
         })
     }
 
@@ -237,30 +234,14 @@ impl Twin {
     /// The twin's whole running state as bytes: restored into a twin built from the same
     /// configuration ([`Twin::restore`]), it goes on exactly as this one does, bit for bit.
     pub fn snapshot(&self) -> Vec<u8> {
-        let s = Snapshot {
-            made_by: self.made_by(),
-            physics: &self.world.physics,
-            servos: self.servos.clone(),
-            pending: self.pending.clone(),
-            last_scheduled_s: self.last_scheduled_s,
-            last_cmd_seq: self.last_cmd_seq,
-            mocap: self.mocap.clone(),
-            streams: self.streams.clone(),
-            time_s: self.time_s,
-            telemetry_seq: self.telemetry_seq,
-            fallen_for_s: self.fallen_for_s,
-            stuck_for_s: self.stuck_for_s,
-            interventions: self.interventions.clone(),
-            stats: self.stats.clone(),
-            limp: self.limp,
-        };
+        let s = Snapshot { made_by: self.made_by(), physics: &self.world.physics, state: &self.state };
         postcard::to_allocvec(&s).expect("a twin's state always encodes")
     }
 
     /// Puts this twin into the state [`Twin::snapshot`] saved. Refused (and nothing changed)
     /// for bytes that do not decode or come from a twin of another configuration.
     pub fn restore(&mut self, bytes: &[u8]) -> Result<(), SimError> {
-        let s: Snapshot<rapier3d::prelude::PhysicsWorld> =
+        let s: Snapshot<rapier3d::prelude::PhysicsWorld, TwinState> =
             postcard::from_bytes(bytes).map_err(|e| SimError::Snapshot(format!("the saved state does not decode ({e}); it is damaged or from another version of quaid")))?;
         if s.made_by != self.made_by() {
             return Err(SimError::Snapshot("the saved state is of a twin with another configuration (seed, physics, robot or domain randomization)".into()));
@@ -271,19 +252,7 @@ impl Twin {
             return Err(SimError::Snapshot("the saved world holds another robot".into()));
         }
         self.world.physics = s.physics;
-        self.servos = s.servos;
-        self.pending = s.pending;
-        self.last_scheduled_s = s.last_scheduled_s;
-        self.last_cmd_seq = s.last_cmd_seq;
-        self.mocap = s.mocap;
-        self.streams = s.streams;
-        self.time_s = s.time_s;
-        self.telemetry_seq = s.telemetry_seq;
-        self.fallen_for_s = s.fallen_for_s;
-        self.stuck_for_s = s.stuck_for_s;
-        self.interventions = s.interventions;
-        self.stats = s.stats;
-        self.limp = s.limp;
+        self.state = s.state;
         Ok(())
     }
 
@@ -305,11 +274,11 @@ impl Twin {
     }
 
     pub fn stats(&self) -> TwinStats {
-        TwinStats { mocap_frames_dropped: self.mocap.dropped, interventions: self.interventions.len() as u64, ..self.stats.clone() }
+        TwinStats { mocap_frames_dropped: self.state.mocap.dropped, interventions: self.state.interventions.len() as u64, ..self.state.stats.clone() }
     }
 
     pub fn interventions(&self) -> &[Intervention] {
-        &self.interventions
+        &self.state.interventions
     }
 
     /// The robot receives a servo command now. It takes effect after the link latency and the
@@ -317,35 +286,35 @@ impl Twin {
     /// counted, and never reaches a servo.
     pub fn command(&mut self, cmd: &ServoCommand) -> Result<(), SimError> {
         if let Some((i, u)) = cmd.targets.iter().enumerate().find(|(_, u)| !(u.is_finite() && u.abs() <= 1.0)) {
-            self.stats.commands_rejected += 1;
+            self.state.stats.commands_rejected += 1;
             return Err(SimError::BadCommand(format!(
                 "target {i} ({}) is {u}; targets must be finite and within [-1, 1]",
                 self.model.config.joints[i].name
             )));
         }
         let c = &self.config.servo_link;
-        let jitter = f64::from(c.jitter_s) * self.streams.command.random::<f64>();
+        let jitter = f64::from(c.jitter_s) * self.state.streams.command.random::<f64>();
         // PWM frames go out in order: a command never overtakes the one before it.
-        let apply_at_s = (self.time_s + self.command_latency_s + jitter).max(self.last_scheduled_s);
-        self.last_scheduled_s = apply_at_s;
-        self.pending.push_back(PendingCommand { apply_at_s, seq: cmd.seq, targets: cmd.targets });
+        let apply_at_s = (self.state.time_s + self.command_latency_s + jitter).max(self.state.last_scheduled_s);
+        self.state.last_scheduled_s = apply_at_s;
+        self.state.pending.push_back(PendingCommand { apply_at_s, seq: cmd.seq, targets: cmd.targets });
         Ok(())
     }
 
     /// Turns the servo pulses off (`true`: the motors apply no torque, the gears backdrive) or
     /// back on (`false`: each servo starts again from where its joint is, towards its target).
     pub fn set_limp(&mut self, limp: bool) {
-        if self.limp && !limp {
+        if self.state.limp && !limp {
             let states = self.world.joint_states();
-            for (i, servo) in self.servos.iter_mut().enumerate() {
+            for (i, servo) in self.state.servos.iter_mut().enumerate() {
                 servo.rest_at(states[i].0 - self.trim_error_rad[i]);
             }
         }
-        self.limp = limp;
+        self.state.limp = limp;
     }
 
     pub fn is_limp(&self) -> bool {
-        self.limp
+        self.state.limp
     }
 
     /// Advances one control period and returns what the robot and the mocap system published.
@@ -356,8 +325,8 @@ impl Twin {
         for _ in 0..substeps {
             self.apply_due_commands();
             let states = self.world.joint_states();
-            for (i, servo) in self.servos.iter_mut().enumerate() {
-                if self.limp {
+            for (i, servo) in self.state.servos.iter_mut().enumerate() {
+                if self.state.limp {
                     self.world.drive(i, 0.0, 0.0, 0.0, 0.0, 0.0);
                     current_sum[i] += servo.params.idle_current_a;
                     continue;
@@ -370,47 +339,47 @@ impl Twin {
                 current_sum[i] += servo.current_a(servo.torque_nm(q - trim, qd));
             }
             self.world.step();
-            self.stats.physics_steps += 1;
+            self.state.stats.physics_steps += 1;
             // Time from the step count, not a running f32 sum, so clocks do not drift.
-            self.time_s = self.stats.physics_steps as f64 / f64::from(self.config.physics.physics_hz);
+            self.state.time_s = self.state.stats.physics_steps as f64 / f64::from(self.config.physics.physics_hz);
             let pose = self.world.body_pose();
-            self.mocap.observe(self.time_s, &pose, &mut self.streams.mocap);
+            self.state.mocap.observe(self.state.time_s, &pose, &mut self.state.streams.mocap);
         }
-        self.stats.control_steps += 1;
+        self.state.stats.control_steps += 1;
         let interventions = self.supervise();
 
         let pose = self.world.body_pose();
         let states = self.world.joint_states();
         let calib = &self.model.config.joints;
         let positions = std::array::from_fn(|i| {
-            let servo_angle = self.servos[i].readback(states[i].0 - self.trim_error_rad[i], &mut self.streams.readback);
+            let servo_angle = self.state.servos[i].readback(states[i].0 - self.trim_error_rad[i], &mut self.state.streams.readback);
             calib[i].to_normalized(servo_angle)
         });
-        let imu = self.imu.as_ref().map(|imu| imu.read(self.time_s, &pose, self.world.body_angvel(), &mut self.streams.imu));
-        let range = self.range.as_ref().map(|r| r.read(&pose, &mut self.streams.range));
-        self.telemetry_seq += 1;
+        let imu = self.imu.as_ref().map(|imu| imu.read(self.state.time_s, &pose, self.world.body_angvel(), &mut self.state.streams.imu));
+        let range = self.range.as_ref().map(|r| r.read(&pose, &mut self.state.streams.range));
+        self.state.telemetry_seq += 1;
         let telemetry = Telemetry {
-            seq: self.telemetry_seq,
-            t_us: (self.time_s * 1e6).round() as u64,
+            seq: self.state.telemetry_seq,
+            t_us: (self.state.time_s * 1e6).round() as u64,
             positions,
             current_a: current_sum.map(|c| c / substeps as f32),
-            last_cmd_seq: self.last_cmd_seq,
+            last_cmd_seq: self.state.last_cmd_seq,
             imu,
             range,
         };
         let mut mocap = Vec::new();
-        self.mocap.deliver(self.time_s, &mut mocap);
+        self.state.mocap.deliver(self.state.time_s, &mut mocap);
         StepOutput { telemetry, mocap, interventions }
     }
 
     fn apply_due_commands(&mut self) {
-        while self.pending.front().is_some_and(|c| c.apply_at_s <= self.time_s + 1e-9) {
-            let Some(cmd) = self.pending.pop_front() else { break };
-            for (i, servo) in self.servos.iter_mut().enumerate() {
+        while self.state.pending.front().is_some_and(|c| c.apply_at_s <= self.state.time_s + 1e-9) {
+            let Some(cmd) = self.state.pending.pop_front() else { break };
+            for (i, servo) in self.state.servos.iter_mut().enumerate() {
                 servo.set_target(self.model.config.joints[i].to_angle(cmd.targets[i]));
             }
-            self.last_cmd_seq = cmd.seq;
-            self.stats.commands_applied += 1;
+            self.state.last_cmd_seq = cmd.seq;
+            self.state.stats.commands_applied += 1;
         }
     }
 
@@ -424,19 +393,19 @@ impl Twin {
             Some(InterventionKind::LeftPlatform)
         } else {
             if truth.tilt_rad > platform.fall_tilt_deg.to_radians() {
-                self.fallen_for_s += period;
+                self.state.fallen_for_s += period;
             } else {
-                self.fallen_for_s = 0.0;
+                self.state.fallen_for_s = 0.0;
             }
             if platform.stuck_enabled && self.trapped(&truth) {
-                self.stuck_for_s += period;
+                self.state.stuck_for_s += period;
             } else {
-                self.stuck_for_s = 0.0;
+                self.state.stuck_for_s = 0.0;
             }
-            if self.fallen_for_s >= f64::from(platform.fall_duration_s) {
+            if self.state.fallen_for_s >= f64::from(platform.fall_duration_s) {
                 Some(InterventionKind::Fell)
             } else {
-                (platform.stuck_enabled && self.stuck_for_s >= f64::from(platform.stuck_duration_s)).then_some(InterventionKind::Stuck)
+                (platform.stuck_enabled && self.state.stuck_for_s >= f64::from(platform.stuck_duration_s)).then_some(InterventionKind::Stuck)
             }
         };
         let Some(kind) = kind else { return Vec::new() };
@@ -448,7 +417,7 @@ impl Twin {
         let yaw = match platform.reset_yaw {
             ResetYaw::Keep => truth.yaw_rad,
             ResetYaw::FaceCenter => (-py).atan2(-px),
-            ResetYaw::Random => self.streams.platform.random_range(-std::f32::consts::PI..std::f32::consts::PI),
+            ResetYaw::Random => self.state.streams.platform.random_range(-std::f32::consts::PI..std::f32::consts::PI),
         };
         let placement = Placement {
             x_m: px,
@@ -461,19 +430,19 @@ impl Twin {
             // The same model and parameters built at start-up; failing now is a bug, not input.
             Err(e) => panic!("rebuilding the twin after an intervention failed: {e}"),
         }
-        for (servo, q) in self.servos.iter_mut().zip(self.stand_rad) {
+        for (servo, q) in self.state.servos.iter_mut().zip(self.stand_rad) {
             servo.rest_at(q);
         }
-        self.fallen_for_s = 0.0;
-        self.stuck_for_s = 0.0;
+        self.state.fallen_for_s = 0.0;
+        self.state.stuck_for_s = 0.0;
         let event = Intervention {
-            seq: self.interventions.len() as u64 + 1,
-            t_us: (self.time_s * 1e6).round() as u64,
+            seq: self.state.interventions.len() as u64 + 1,
+            t_us: (self.state.time_s * 1e6).round() as u64,
             kind,
             position_m: [x, y],
             placed_at_m: [px, py],
         };
-        self.interventions.push(event.clone());
+        self.state.interventions.push(event.clone());
         vec![event]
     }
 
@@ -495,7 +464,7 @@ impl Twin {
         let forward = pose.rotation * Vec3::X;
         let states = self.world.joint_states();
         Truth {
-            time_s: self.time_s,
+            time_s: self.state.time_s,
             position_m: pose.translation.to_array(),
             quat_wxyz: quat_wxyz(pose.rotation),
             tilt_rad: up.z.clamp(-1.0, 1.0).acos(),

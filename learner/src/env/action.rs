@@ -22,12 +22,12 @@ impl RobotEnv {
     /// The servo targets for ā at the current gait phase.
     pub(super) fn targets_from_filtered(&self) -> [f32; NUM_SERVOS] {
         let a = &self.action_cfg;
-        let f = &self.filtered;
+        let f = &self.state.filtered;
         match &self.gait {
             None => std::array::from_fn(|i| (a.range as f32 * f[i]).clamp(-1.0, 1.0)),
             Some(gait) => {
                 let m = a.stride_modulation;
-                let base = gait.targets(self.phase, [1.0 + m * f64::from(f[NUM_SERVOS]), 1.0 + m * f64::from(f[NUM_SERVOS + 1])]);
+                let base = gait.targets(self.state.phase, [1.0 + m * f64::from(f[NUM_SERVOS]), 1.0 + m * f64::from(f[NUM_SERVOS + 1])]);
                 std::array::from_fn(|i| (base[i] + a.residual as f32 * f[i]).clamp(-1.0, 1.0))
             }
         }

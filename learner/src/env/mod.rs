@@ -109,31 +109,14 @@ pub struct RobotEnv {
     action_cfg: ActionConfig,
     /// The reference gait (gait mode only).
     gait: Option<Gait>,
-    /// Gait (or clock) phase, cycles in [0, 1).
-    phase: f64,
     heading_reset: HeadingReset,
     after_exit: AfterExit,
-    /// The running episode is a training one.
-    training: bool,
-    rng: ChaCha8Rng,
     timeout: Duration,
+    /// Everything that changes as it runs, saved and loaded whole ([`Environment::save_state`]).
+    state: EnvState,
     /// How long an outage is ridden out (`link.outage_limit_s`).
     outage_limit: Duration,
-    /// The last reset rode out an outage: marked in its episode's first step.
-    outage_at_reset: bool,
     clock: Instant,
-    /// The robot clock's last control period, seconds (the gait clock's step).
-    last_dt_s: f64,
-    seq: u64,
-    /// The filtered policy action ā (act_dim values).
-    filtered: Vec<f32>,
-    /// The servo targets last sent.
-    targets: [f32; NUM_SERVOS],
-    heading: f64,
-    /// The offset from the yaw that the last reset drew, radians.
-    heading_offset: f64,
-    last: Option<Sample>,
-    counters: EnvCounters,
 }
 
 /// Link health counted over the whole run.
@@ -165,23 +148,36 @@ struct Sample {
 
 
 
-/// What of a [`RobotEnv`] changes as it runs ([`Environment::save_state`]).
-#[derive(serde::Serialize, serde::Deserialize)]
+/// What of a [`RobotEnv`] changes as it runs.
+#[derive(Clone, serde::Serialize, serde::Deserialize)]
 struct EnvState {
+    /// Gait (or clock) phase, cycles in [0, 1).
     phase: f64,
-    heading_episodes: u64,
+    /// The running episode is a training one.
     training: bool,
     rng: ChaCha8Rng,
+    /// The last reset rode out an outage: marked in its episode's first step.
     outage_at_reset: bool,
+    /// The robot clock's last control period, seconds (the gait clock's step).
     last_dt_s: f64,
     seq: u64,
+    /// The filtered policy action ā (act_dim values).
     filtered: Vec<f32>,
+    /// The servo targets last sent.
     targets: [f32; NUM_SERVOS],
     heading: f64,
+    /// The offset from the yaw that the last reset drew, radians.
     heading_offset: f64,
     last: Option<Sample>,
     counters: EnvCounters,
-    /// The robot's own state where the link holds it (the in-process twin).
+}
+
+/// [`Environment::save_state`]'s bytes: the state, the heading strategy's episode count and the
+/// robot's own state where the link holds it (the in-process twin).
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Saved {
+    state: EnvState,
+    heading_episodes: u64,
     robot: Option<Vec<u8>>,
 }
 
@@ -200,39 +196,41 @@ impl RobotEnv {
             weights: config.reward.clone(),
             action_cfg: config.action.clone(),
             gait,
-            phase: 0.0,
             heading_reset: HeadingReset::new(config.heading.clone()),
             after_exit: config.run.after_exit,
-            training: false,
-            rng: ChaCha8Rng::seed_from_u64(config.seed ^ 0x4ead_1e55),
             timeout,
+            state: EnvState {
+                phase: 0.0,
+                training: false,
+                rng: ChaCha8Rng::seed_from_u64(config.seed ^ 0x4ead_1e55),
+                outage_at_reset: false,
+                last_dt_s: NOMINAL_PERIOD_S,
+                seq: 0,
+                filtered: vec![0.0; act_dim],
+                targets: [0.0; NUM_SERVOS],
+                heading: 0.0,
+                heading_offset: 0.0,
+                last: None,
+                counters: EnvCounters::default(),
+            },
             outage_limit: config.link.outage_limit(),
-            outage_at_reset: false,
             clock: Instant::now(),
-            last_dt_s: NOMINAL_PERIOD_S,
-            seq: 0,
-            filtered: vec![0.0; act_dim],
-            targets: [0.0; NUM_SERVOS],
-            heading: 0.0,
-            heading_offset: 0.0,
-            last: None,
-            counters: EnvCounters::default(),
         })
     }
 
 
     pub fn counters(&self) -> EnvCounters {
-        self.counters
+        self.state.counters
     }
 
     /// The current target heading, radians.
     pub fn heading(&self) -> f64 {
-        self.heading
+        self.state.heading
     }
 
     /// Body position (x, y) and yaw from the last sample.
     pub fn pose(&self) -> Option<([f64; 2], f64)> {
-        self.last.map(|s| (s.xy, s.yaw))
+        self.state.last.map(|s| (s.xy, s.yaw))
     }
 
     /// Sends the filtered targets and waits for the telemetry that answers them.
@@ -254,15 +252,15 @@ impl RobotEnv {
                 Ok(mut inbound) => {
                     // Commands sent into the outage may be answered late, one sample each: read
                     // up to the one that answers the newest, so that nothing lags behind.
-                    while inbound.telemetry.last_cmd_seq < self.seq {
+                    while inbound.telemetry.last_cmd_seq < self.state.seq {
                         match self.link.next(self.timeout) {
                             Ok(newer) => inbound = newer,
                             Err(_) => break,
                         }
                     }
-                    self.counters.outages += 1;
-                    self.counters.outage_s += began.elapsed().as_secs_f64();
-                    self.counters.outage_max_s = self.counters.outage_max_s.max(began.elapsed().as_secs_f64());
+                    self.state.counters.outages += 1;
+                    self.state.counters.outage_s += began.elapsed().as_secs_f64();
+                    self.state.counters.outage_max_s = self.state.counters.outage_max_s.max(began.elapsed().as_secs_f64());
                     return Ok((inbound, true));
                 }
                 Err(e) if !is_outage(&e) => return Err(e),
@@ -276,12 +274,12 @@ impl RobotEnv {
     }
 
     fn exchange(&mut self) -> Result<Inbound> {
-        self.seq += 1;
-        let cmd = ServoCommand { seq: self.seq, t_us: self.clock.elapsed().as_micros() as u64, targets: self.targets };
+        self.state.seq += 1;
+        let cmd = ServoCommand { seq: self.state.seq, t_us: self.clock.elapsed().as_micros() as u64, targets: self.state.targets };
         self.link.send(&cmd).map_err(LearnerError::Link)?;
         let inbound = self.link.next(self.timeout).map_err(LearnerError::Link)?;
-        if inbound.telemetry.last_cmd_seq != self.seq {
-            self.counters.unacknowledged += 1;
+        if inbound.telemetry.last_cmd_seq != self.state.seq {
+            self.state.counters.unacknowledged += 1;
         }
         Ok(inbound)
     }
@@ -295,12 +293,12 @@ impl RobotEnv {
                     fresh = Some(p);
                     break;
                 }
-                Err(_) => self.counters.mocap_rejected += 1,
+                Err(_) => self.state.counters.mocap_rejected += 1,
             }
         }
         let pose = fresh.or_else(|| {
-            self.counters.mocap_missing += 1;
-            self.last.map(|s| (s.xy, s.yaw, s.roll))
+            self.state.counters.mocap_missing += 1;
+            self.state.last.map(|s| (s.xy, s.yaw, s.roll))
         });
         let Some((xy, yaw, roll)) = pose else { return Err(LearnerError::NoMocap.into()) };
         Ok(Sample { t_us: inbound.telemetry.t_us, xy, yaw, roll })
@@ -315,21 +313,21 @@ impl Environment for RobotEnv {
     }
 
     fn act_dim(&self) -> usize {
-        self.filtered.len()
+        self.state.filtered.len()
     }
 
     fn heading_offset_rad(&self) -> Option<f64> {
-        Some(self.heading_offset)
+        Some(self.state.heading_offset)
     }
 
     fn set_heading(&mut self, heading_rad: f64) -> Result<()> {
         ensure!(heading_rad.is_finite(), "the heading {heading_rad} is not finite");
-        self.heading = wrap(heading_rad);
+        self.state.heading = wrap(heading_rad);
         Ok(())
     }
 
     fn pose_now(&self) -> Option<([f64; 2], f64, f64)> {
-        self.last.map(|s| (s.xy, s.yaw, s.t_us as f64 / 1e6))
+        self.state.last.map(|s| (s.xy, s.yaw, s.t_us as f64 / 1e6))
     }
 
     fn body(&self) -> Option<Vec<quaid_robot::BodyMesh>> {
@@ -341,49 +339,20 @@ impl Environment for RobotEnv {
     }
 
     fn save_state(&self) -> Result<Option<Vec<u8>>> {
-        let state = EnvState {
-            phase: self.phase,
-            heading_episodes: self.heading_reset.episodes(),
-            training: self.training,
-            rng: self.rng.clone(),
-            outage_at_reset: self.outage_at_reset,
-            last_dt_s: self.last_dt_s,
-            seq: self.seq,
-            filtered: self.filtered.clone(),
-            targets: self.targets,
-            heading: self.heading,
-            heading_offset: self.heading_offset,
-            last: self.last,
-            counters: self.counters,
-            robot: self.link.snapshot(),
-        };
+        let state = Saved { state: self.state.clone(), heading_episodes: self.heading_reset.episodes(), robot: self.link.snapshot() };
         Ok(Some(postcard::to_allocvec(&state)?))
     }
 
     fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
-        let s: EnvState = postcard::from_bytes(bytes).map_err(|e| anyhow::anyhow!("the saved environment does not decode ({e})"))?;
-        ensure!(s.filtered.len() == self.filtered.len(), "the saved environment has {} actions, this one {}", s.filtered.len(), self.filtered.len());
-        match &s.robot {
-            Some(robot) => {
-                if !self.link.restore(robot).map_err(LearnerError::Link)? {
-                    eprintln!("note: the checkpoint holds a simulated robot's state; this link's robot is a real one and stays where it is");
-                }
+        let s: Saved = postcard::from_bytes(bytes).map_err(|e| anyhow::anyhow!("the saved environment does not decode ({e})"))?;
+        ensure!(s.state.filtered.len() == self.state.filtered.len(), "the saved environment has {} actions, this one {}", s.state.filtered.len(), self.state.filtered.len());
+        if let Some(robot) = &s.robot {
+            if !self.link.restore(robot).map_err(LearnerError::Link)? {
+                eprintln!("note: the checkpoint holds a simulated robot's state; this link's robot is a real one and stays where it is");
             }
-            None => {}
         }
-        self.phase = s.phase;
         self.heading_reset.set_episodes(s.heading_episodes);
-        self.training = s.training;
-        self.rng = s.rng;
-        self.outage_at_reset = s.outage_at_reset;
-        self.last_dt_s = s.last_dt_s;
-        self.seq = s.seq;
-        self.filtered = s.filtered;
-        self.targets = s.targets;
-        self.heading = s.heading;
-        self.heading_offset = s.heading_offset;
-        self.last = s.last;
-        self.counters = s.counters;
+        self.state = s.state;
         Ok(())
     }
 
@@ -391,16 +360,16 @@ impl Environment for RobotEnv {
         // One exchange gives the current pose (and keeps the servos where they are). An outage
         // here is marked in the episode it delayed.
         let (inbound, outage) = self.exchange_through_outages()?;
-        self.outage_at_reset = outage;
+        self.state.outage_at_reset = outage;
         let now = self.sample(&inbound)?;
-        self.training = matches!(kind, EpisodeKind::Train { .. });
-        self.heading_offset = match kind {
-            EpisodeKind::Train { steps } => self.heading_reset.draw(steps, &mut self.rng),
+        self.state.training = matches!(kind, EpisodeKind::Train { .. });
+        self.state.heading_offset = match kind {
+            EpisodeKind::Train { steps } => self.heading_reset.draw(steps, &mut self.state.rng),
             EpisodeKind::Test { offset_rad } => offset_rad,
         };
-        self.heading = wrap(now.yaw + self.heading_offset);
-        let prev = self.last.unwrap_or(now);
-        self.last = Some(now);
+        self.state.heading = wrap(now.yaw + self.state.heading_offset);
+        let prev = self.state.last.unwrap_or(now);
+        self.state.last = Some(now);
         let current = self.current_above_threshold(&inbound.telemetry.current_a);
         // Δd and Δyaw are measured within the episode: they start at zero.
         let obs = self.observe(&now, &Sample { t_us: prev.t_us, ..now }, &inbound.telemetry.positions, current);
@@ -409,7 +378,7 @@ impl Environment for RobotEnv {
 
     fn step(&mut self, action: &[f32]) -> Result<Step> {
         let mut step = self.step_inner(action)?;
-        if std::mem::take(&mut self.outage_at_reset) {
+        if std::mem::take(&mut self.state.outage_at_reset) {
             *step.metrics.last_mut().expect("`outages` is the last metric") += 1.0;
         }
         Ok(step)
@@ -418,43 +387,43 @@ impl Environment for RobotEnv {
 
 impl RobotEnv {
     fn step_inner(&mut self, action: &[f32]) -> Result<Step> {
-        if action.len() != self.filtered.len() {
-            return Err(LearnerError::BadAction(format!("the policy gave {} actions; this environment takes {}", action.len(), self.filtered.len())).into());
+        if action.len() != self.state.filtered.len() {
+            return Err(LearnerError::BadAction(format!("the policy gave {} actions; this environment takes {}", action.len(), self.state.filtered.len())).into());
         }
         if !action.iter().all(|a| a.is_finite()) {
             return Err(LearnerError::BadAction(format!("the policy gave a non-finite action {action:?}")).into());
         }
         let c = self.action_cfg.filter as f32;
-        for (f, &u) in self.filtered.iter_mut().zip(action) {
+        for (f, &u) in self.state.filtered.iter_mut().zip(action) {
             *f = c * *f + (1.0 - c) * u.clamp(-1.0, 1.0);
         }
         // The clock advances by one control period of the robot's own clock (bounded, so that a
         // stall of the link does not jump the gait).
-        let dt_s = self.last_dt_s.clamp(0.0, 0.2);
+        let dt_s = self.state.last_dt_s.clamp(0.0, 0.2);
         let hz = self.gait.as_ref().map_or(self.obs_cfg.clock_hz, |g| g.params.frequency_hz);
-        self.phase = (self.phase + hz * dt_s).rem_euclid(1.0);
-        self.targets = self.targets_from_filtered();
+        self.state.phase = (self.state.phase + hz * dt_s).rem_euclid(1.0);
+        self.state.targets = self.targets_from_filtered();
         let (inbound, outage) = self.exchange_through_outages()?;
         let now = self.sample(&inbound)?;
         if outage {
             // The link was down: nothing across the gap is real. The episode ends here, the
             // transition into it is not learned from (its earlier ones were).
-            self.last = Some(now);
+            self.state.last = Some(now);
             let obs = self.observe(&now, &Sample { t_us: now.t_us, ..now }, &inbound.telemetry.positions, 0.0);
             let measures = StepMeasures { outages: 1.0, ..Default::default() };
             return Ok(Step { obs, reward: 0.0, terminal: false, truncated: true, replaced: false, metrics: metric_row(&RewardTerms::default(), &measures) });
         }
-        let prev = self.last.replace(now).expect("reset before step");
-        self.last_dt_s = now.t_us.saturating_sub(prev.t_us) as f64 / 1e6;
+        let prev = self.state.last.replace(now).expect("reset before step");
+        self.state.last_dt_s = now.t_us.saturating_sub(prev.t_us) as f64 / 1e6;
         let current = self.current_above_threshold(&inbound.telemetry.current_a);
         let obs = self.observe(&now, &prev, &inbound.telemetry.positions, current);
         let w = &self.weights;
-        let err = wrap(now.yaw - self.heading).abs();
+        let err = wrap(now.yaw - self.state.heading).abs();
         if !inbound.events.is_empty() {
             // The robot was picked up and put back: nothing of this step's motion is real. A fall
             // ends the episode as a terminal state with the fall penalty; being stuck (set back on
             // its feet) or leaving the platform (what a good walker does) only cuts it short.
-            self.counters.interventions += inbound.events.len() as u64;
+            self.state.counters.interventions += inbound.events.len() as u64;
             let count = |kind| inbound.events.iter().filter(|e| e.kind == kind).count() as f64;
             let measures = StepMeasures {
                 yaw_error_abs_rad: err,
@@ -466,11 +435,11 @@ impl RobotEnv {
             let fell = measures.falls > 0.0;
             let terms = RewardTerms { fall: if fell { -w.scale * w.fall } else { 0.0 }, ..Default::default() };
             // Put back inside after leaving the platform: a training episode may go on.
-            let replaced = self.training && self.after_exit == AfterExit::Continue && measures.exits as usize == inbound.events.len();
+            let replaced = self.state.training && self.after_exit == AfterExit::Continue && measures.exits as usize == inbound.events.len();
             return Ok(Step { obs, reward: terms.total() as f32, terminal: fell, truncated: !fell && !replaced, replaced, metrics: metric_row(&terms, &measures) });
         }
-        let d = along(&now, &prev, self.heading);
-        let dyaw = wrap(prev.yaw - self.heading).abs() - err;
+        let d = along(&now, &prev, self.state.heading);
+        let dyaw = wrap(prev.yaw - self.state.heading).abs() - err;
         let k = w.scale;
         let terms = RewardTerms {
             distance: k * w.distance * d * CM_PER_M,

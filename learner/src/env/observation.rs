@@ -14,20 +14,20 @@ impl RobotEnv {
         let o = &self.obs_cfg;
         [o.time_since_action, o.distance, o.current, o.yaw_error, o.yaw_change, o.roll].iter().filter(|&&on| on).count()
             + if o.servo_positions { NUM_SERVOS } else { 0 }
-            + if o.filtered_action { self.filtered.len() } else { 0 }
+            + if o.filtered_action { self.state.filtered.len() } else { 0 }
             + if o.clock { 2 } else { 0 }
     }
 
     pub(super) fn observe(&self, now: &Sample, prev: &Sample, positions: &[f32; NUM_SERVOS], current: f64) -> Vec<f32> {
         let o = &self.obs_cfg;
         let mut obs = Vec::with_capacity(6 + NUM_SERVOS);
-        let err = wrap(now.yaw - self.heading);
-        let prev_err = wrap(prev.yaw - self.heading);
+        let err = wrap(now.yaw - self.state.heading);
+        let prev_err = wrap(prev.yaw - self.state.heading);
         if o.time_since_action {
             obs.push((now.t_us.saturating_sub(prev.t_us)) as f32 / 1e6);
         }
         if o.distance {
-            obs.push((along(now, prev, self.heading) * CM_PER_M) as f32);
+            obs.push((along(now, prev, self.state.heading) * CM_PER_M) as f32);
         }
         if o.current {
             obs.push(current as f32);
@@ -46,10 +46,10 @@ impl RobotEnv {
             obs.extend_from_slice(positions);
         }
         if o.filtered_action {
-            obs.extend_from_slice(&self.filtered);
+            obs.extend_from_slice(&self.state.filtered);
         }
         if o.clock {
-            let angle = 2.0 * PI * self.phase;
+            let angle = 2.0 * PI * self.state.phase;
             obs.extend([angle.sin() as f32, angle.cos() as f32]);
         }
         obs
