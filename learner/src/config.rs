@@ -96,6 +96,12 @@ pub struct HeadingConfig {
     pub switch_after_steps: u64,
     pub start_deg: f64,
     pub over_steps: u64,
+    /// Hindsight headings (not in the paper): in this fraction of the training episodes the
+    /// transitions are stored as they read toward another heading — the episode's own plus
+    /// U(±`hindsight_deg`) — while the policy acts toward the episode's own. The robot's
+    /// experience is the strategy's; what the learner is shown of it has heading errors.
+    pub hindsight_fraction: f64,
+    pub hindsight_deg: f64,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -219,6 +225,8 @@ impl TrainConfig {
         angle("half_width_deg", h.half_width_deg)?;
         angle("sigma_deg", h.sigma_deg)?;
         angle("start_deg", h.start_deg)?;
+        angle("hindsight_deg", h.hindsight_deg)?;
+        ensure!(h.hindsight_fraction.is_finite() && (0.0..=1.0).contains(&h.hindsight_fraction), "heading.hindsight_fraction must be in [0, 1], got {}", h.hindsight_fraction);
         if h.strategy == HeadingStrategy::Curriculum {
             ensure!(h.start_deg <= h.half_width_deg, "heading.start_deg ({}) must not exceed heading.half_width_deg ({})", h.start_deg, h.half_width_deg);
             ensure!(h.over_steps > 0, "heading.over_steps must be at least 1");

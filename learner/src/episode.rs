@@ -113,6 +113,13 @@ pub(crate) fn run_episode(
     let obs = env.reset(kind)?;
     let mut h = encoder.step(&obs, &encoder.reset());
     let mut state = [obs.as_slice(), &h].concat();
+    // A training episode with a hindsight heading: the learner is shown the transitions as
+    // they read toward it, the encoder run over that view (the policy acts on the real one).
+    let mut shown = env.hindsight().map(|v| {
+        let h = encoder.step(&v.obs, &encoder.reset());
+        let state = [v.obs.as_slice(), &h].concat();
+        (h, state)
+    });
     let heading_offset_deg = env.heading_offset_rad().map_or(f64::NAN, f64::to_degrees);
     let kind_name = if matches!(kind, EpisodeKind::Test { .. }) { "test" } else { "train" };
     let mut record = EpisodeRecord { kind: kind_name, episode, start_step, steps: 0, ret: 0.0, metrics: vec![0.0; aggs.len()], heading_offset_deg };
@@ -129,8 +136,19 @@ pub(crate) fn run_episode(
         }
         h = encoder.step(&step.obs, &h);
         let next = [step.obs.as_slice(), &h].concat();
+        let view = match (shown.as_mut(), env.hindsight()) {
+            (Some((h_shown, s_shown)), Some(v)) => {
+                *h_shown = encoder.step(&v.obs, h_shown);
+                let next_shown = [v.obs.as_slice(), h_shown.as_slice()].concat();
+                Some((std::mem::replace(s_shown, next_shown.clone()), v.reward, next_shown))
+            }
+            _ => None,
+        };
         if !step.replaced {
-            agent.learn(&state, &action, step.reward, &next, step.terminal)?;
+            match &view {
+                Some((s, r, s2)) => agent.learn(s, &action, *r, s2, step.terminal)?,
+                None => agent.learn(&state, &action, step.reward, &next, step.terminal)?,
+            }
         }
         if step.terminal {
             break;

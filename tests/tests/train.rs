@@ -749,3 +749,52 @@ fn a_non_finite_reward_or_observation_stops_the_run_before_it_is_stored() {
         std::fs::remove_dir_all(out).ok();
     }
 }
+
+/// Hindsight headings: with an offset of 0 the transitions stored are the episode's own, bit for
+/// bit (the same run as without); with U(±45°) the policy still acts on the episode's own view,
+/// the learner is shown the same poses read toward the other heading — its yaw error off by the
+/// episode's offset at every step, everything that does not depend on the heading the same.
+#[test]
+fn hindsight_headings_show_the_learner_the_same_steps_toward_another_heading() {
+    let with = |fraction: f64, deg: f64| config(&TWIN_SHORT.replace("[encoder]", &format!("[heading]\nhindsight_fraction = {fraction}\nhindsight_deg = {deg}\n[encoder]")));
+    let (off, _) = twin_run(&config(TWIN_SHORT), "hindsight-off");
+    let (zero, _) = twin_run(&with(1.0, 0.0), "hindsight-zero");
+    for f in ["updates.csv", "episodes.csv", "tests.csv"] {
+        assert_eq!(std::fs::read_to_string(off.join(f)).unwrap(), std::fs::read_to_string(zero.join(f)).unwrap(), "{f}");
+    }
+    let (shifted, _) = twin_run(&with(1.0, 45.0), "hindsight-45");
+    assert_ne!(std::fs::read_to_string(off.join("updates.csv")).unwrap(), std::fs::read_to_string(shifted.join("updates.csv")).unwrap());
+    let train_rows = |d: &PathBuf| std::fs::read_to_string(d.join("episodes.csv")).unwrap().lines().filter(|l| l.starts_with("train")).take(2).map(String::from).collect::<Vec<_>>();
+    assert_eq!(train_rows(&off), train_rows(&shifted), "the warm-up's episodes (random actions) are what the robot did, whatever the learner is shown");
+    for d in [off, zero, shifted] {
+        std::fs::remove_dir_all(d).ok();
+    }
+
+    let config = with(1.0, 45.0);
+    let link = open_link(&config.link, seeded_twin(&config)).unwrap();
+    let mut env = RobotEnv::new(link, &config, &quaid_learner::twin::robot_config(&config).unwrap(), Duration::from_secs(2)).unwrap();
+    // The default observation: time, Δd along the heading, current, yaw error, Δ|yaw error|, roll, …
+    let (distance, yaw_error, yaw_change) = (1, 3, 4);
+    let obs = env.reset(EpisodeKind::Train { steps: 0 }).unwrap();
+    let shown = env.hindsight().expect("a hindsight view in a training episode").clone();
+    let wrap = |a: f32| quaid_learner::env::wrap(f64::from(a)) as f32;
+    let offset = wrap(shown.obs[yaw_error] - obs[yaw_error]);
+    assert!(offset.abs() > 1e-3 && offset.abs() <= 45f32.to_radians() + 1e-6, "offset {offset}");
+    let mut moved = 0.0;
+    for k in 0..40 {
+        let action: Vec<f32> = (0..env.act_dim()).map(|i| ((k * 7 + i) as f32 * 0.37).sin()).collect();
+        let step = env.step(&action).unwrap();
+        let shown = env.hindsight().unwrap();
+        assert!((wrap(shown.obs[yaw_error] - step.obs[yaw_error]) - offset).abs() < 1e-4, "step {k}: the offset moved");
+        for i in (0..obs.len()).filter(|i| ![distance, yaw_error, yaw_change].contains(i)) {
+            assert_eq!(shown.obs[i].to_bits(), step.obs[i].to_bits(), "step {k}: part {i} does not depend on the heading");
+        }
+        moved += (shown.obs[distance] - step.obs[distance]).abs();
+        if step.truncated || step.terminal {
+            break;
+        }
+    }
+    assert!(moved > 0.0, "Δd along the other heading is another number");
+    env.reset(EpisodeKind::Test { offset_rad: 0.0 }).unwrap();
+    assert!(env.hindsight().is_none(), "test episodes are shown as they are");
+}

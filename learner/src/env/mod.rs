@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Result, bail, ensure};
 use quaid_robot::{Gait, Inbound, InterventionKind, Link, LinkError, MocapPose, NUM_SERVOS, RobotConfig, ServoCommand};
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 mod action;
@@ -60,6 +60,14 @@ pub struct Step {
     pub metrics: Vec<f64>,
 }
 
+/// The last reset's or step's observation and reward as they read toward the episode's
+/// hindsight heading (`heading.hindsight_fraction`): what the learner stores instead.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Hindsight {
+    pub obs: Vec<f32>,
+    pub reward: f32,
+}
+
 /// A continuous-control task as the trainer sees it.
 pub trait Environment {
     fn obs_dim(&self) -> usize;
@@ -72,6 +80,11 @@ pub trait Environment {
     fn step(&mut self, action: &[f32]) -> Result<Step>;
     /// The heading offset from the yaw that the last reset drew, radians (logged per episode).
     fn heading_offset_rad(&self) -> Option<f64> {
+        None
+    }
+    /// The last reset's or step's view toward a hindsight heading, in a training episode that
+    /// drew one: the transitions are then stored as they read there.
+    fn hindsight(&self) -> Option<&Hindsight> {
         None
     }
     /// Sets a new target heading mid-episode (trajectory following: a heading controller sets
@@ -114,6 +127,11 @@ pub struct RobotEnv {
     timeout: Duration,
     /// Everything that changes as it runs, saved and loaded whole ([`Environment::save_state`]).
     state: EnvState,
+    /// `heading.hindsight_fraction`, `heading.hindsight_deg` (radians).
+    hindsight_fraction: f64,
+    hindsight_rad: f64,
+    /// The last reset's or step's view toward the hindsight heading.
+    hindsight: Option<Hindsight>,
     /// How long an outage is ridden out (`link.outage_limit_s`).
     outage_limit: Duration,
     clock: Instant,
@@ -170,6 +188,10 @@ struct EnvState {
     heading_offset: f64,
     last: Option<Sample>,
     counters: EnvCounters,
+    /// The running training episode's hindsight heading, if it drew one, and the stream it is
+    /// drawn from (its own: the other streams are the same with hindsight on or off).
+    hindsight_heading: Option<f64>,
+    hindsight_rng: ChaCha8Rng,
 }
 
 /// [`Environment::save_state`]'s bytes: the state, the heading strategy's episode count and the
@@ -212,7 +234,12 @@ impl RobotEnv {
                 heading_offset: 0.0,
                 last: None,
                 counters: EnvCounters::default(),
+                hindsight_heading: None,
+                hindsight_rng: ChaCha8Rng::seed_from_u64(config.seed ^ 0x41d5_1647),
             },
+            hindsight_fraction: config.heading.hindsight_fraction,
+            hindsight_rad: config.heading.hindsight_deg.to_radians(),
+            hindsight: None,
             outage_limit: config.link.outage_limit(),
             clock: Instant::now(),
         })
@@ -320,6 +347,10 @@ impl Environment for RobotEnv {
         Some(self.state.heading_offset)
     }
 
+    fn hindsight(&self) -> Option<&Hindsight> {
+        self.hindsight.as_ref()
+    }
+
     fn set_heading(&mut self, heading_rad: f64) -> Result<()> {
         ensure!(heading_rad.is_finite(), "the heading {heading_rad} is not finite");
         self.state.heading = wrap(heading_rad);
@@ -368,11 +399,21 @@ impl Environment for RobotEnv {
             EpisodeKind::Test { offset_rad } => offset_rad,
         };
         self.state.heading = wrap(now.yaw + self.state.heading_offset);
+        self.state.hindsight_heading = None;
+        if self.state.training && self.hindsight_fraction > 0.0 {
+            let rng = &mut self.state.hindsight_rng;
+            let (u, v): (f64, f64) = (rng.random(), rng.random_range(-1.0..=1.0));
+            // (Not wrapped: the observation and reward take any angle, and an offset of 0 gives
+            // the episode's own heading to the bit.)
+            self.state.hindsight_heading = (u < self.hindsight_fraction).then(|| self.state.heading + v * self.hindsight_rad);
+        }
         let prev = self.state.last.unwrap_or(now);
         self.state.last = Some(now);
         let current = self.current_above_threshold(&inbound.telemetry.current_a);
         // Δd and Δyaw are measured within the episode: they start at zero.
-        let obs = self.observe(&now, &Sample { t_us: prev.t_us, ..now }, &inbound.telemetry.positions, current);
+        let start = Sample { t_us: prev.t_us, ..now };
+        let obs = self.observe(self.state.heading, &now, &start, &inbound.telemetry.positions, current);
+        self.hindsight = self.state.hindsight_heading.map(|h| Hindsight { obs: self.observe(h, &now, &start, &inbound.telemetry.positions, current), reward: 0.0 });
         Ok(obs)
     }
 
@@ -409,14 +450,16 @@ impl RobotEnv {
             // The link was down: nothing across the gap is real. The episode ends here, the
             // transition into it is not learned from (its earlier ones were).
             self.state.last = Some(now);
-            let obs = self.observe(&now, &Sample { t_us: now.t_us, ..now }, &inbound.telemetry.positions, 0.0);
+            self.hindsight = None;
+            let obs = self.observe(self.state.heading, &now, &Sample { t_us: now.t_us, ..now }, &inbound.telemetry.positions, 0.0);
             let measures = StepMeasures { outages: 1.0, ..Default::default() };
             return Ok(Step { obs, reward: 0.0, terminal: false, truncated: true, replaced: false, metrics: metric_row(&RewardTerms::default(), &measures) });
         }
         let prev = self.state.last.replace(now).expect("reset before step");
         self.state.last_dt_s = now.t_us.saturating_sub(prev.t_us) as f64 / 1e6;
         let current = self.current_above_threshold(&inbound.telemetry.current_a);
-        let obs = self.observe(&now, &prev, &inbound.telemetry.positions, current);
+        let obs = self.observe(self.state.heading, &now, &prev, &inbound.telemetry.positions, current);
+        self.hindsight = self.state.hindsight_heading.map(|h| Hindsight { obs: self.observe(h, &now, &prev, &inbound.telemetry.positions, current), reward: 0.0 });
         let w = &self.weights;
         let err = wrap(now.yaw - self.state.heading).abs();
         if !inbound.events.is_empty() {
@@ -436,24 +479,41 @@ impl RobotEnv {
             let terms = RewardTerms { fall: if fell { -w.scale * w.fall } else { 0.0 }, ..Default::default() };
             // Put back inside after leaving the platform: a training episode may go on.
             let replaced = self.state.training && self.after_exit == AfterExit::Continue && measures.exits as usize == inbound.events.len();
+            if let Some(h) = &mut self.hindsight {
+                h.reward = terms.total() as f32;
+            }
             return Ok(Step { obs, reward: terms.total() as f32, terminal: fell, truncated: !fell && !replaced, replaced, metrics: metric_row(&terms, &measures) });
         }
-        let d = along(&now, &prev, self.state.heading);
-        let dyaw = wrap(prev.yaw - self.state.heading).abs() - err;
+        let (terms, d) = self.terms(self.state.heading, &now, &prev, &inbound.telemetry.current_a);
+        if let Some(h) = self.state.hindsight_heading {
+            let reward = self.terms(h, &now, &prev, &inbound.telemetry.current_a).0.total() as f32;
+            self.hindsight.as_mut().expect("a hindsight view").reward = reward;
+        }
+        let measures = StepMeasures { distance_m: d, yaw_error_abs_rad: err, ..Default::default() };
+        Ok(Step { obs, reward: terms.total() as f32, terminal: false, truncated: false, replaced: false, metrics: metric_row(&terms, &measures) })
+    }
+}
+
+
+impl RobotEnv {
+    /// The reward terms of a step from `prev` to `now` toward `heading`, and Δd along it (m).
+    fn terms(&self, heading: f64, now: &Sample, prev: &Sample, current_a: &[f32; NUM_SERVOS]) -> (RewardTerms, f64) {
+        let w = &self.weights;
+        let err = wrap(now.yaw - heading).abs();
+        let d = along(now, prev, heading);
+        let dyaw = wrap(prev.yaw - heading).abs() - err;
         let k = w.scale;
         let terms = RewardTerms {
             distance: k * w.distance * d * CM_PER_M,
             yaw_change: k * w.yaw_change * dyaw,
             yaw: -k * w.yaw * err,
             roll: -k * w.roll * now.roll.abs(),
-            current: -k * w.current * self.current_penalised(&inbound.telemetry.current_a),
+            current: -k * w.current * self.current_penalised(current_a),
             fall: 0.0,
         };
-        let measures = StepMeasures { distance_m: d, yaw_error_abs_rad: err, ..Default::default() };
-        Ok(Step { obs, reward: terms.total() as f32, terminal: false, truncated: false, replaced: false, metrics: metric_row(&terms, &measures) })
+        (terms, d)
     }
 }
-
 
 /// Displacement from `prev` to `now` along the heading, metres.
 fn along(now: &Sample, prev: &Sample, heading: f64) -> f64 {

@@ -18,16 +18,17 @@ impl RobotEnv {
             + if o.clock { 2 } else { 0 }
     }
 
-    pub(super) fn observe(&self, now: &Sample, prev: &Sample, positions: &[f32; NUM_SERVOS], current: f64) -> Vec<f32> {
+    /// The observation toward `heading` (the episode's, or a hindsight one).
+    pub(super) fn observe(&self, heading: f64, now: &Sample, prev: &Sample, positions: &[f32; NUM_SERVOS], current: f64) -> Vec<f32> {
         let o = &self.obs_cfg;
         let mut obs = Vec::with_capacity(6 + NUM_SERVOS);
-        let err = wrap(now.yaw - self.state.heading);
-        let prev_err = wrap(prev.yaw - self.state.heading);
+        let err = wrap(now.yaw - heading);
+        let prev_err = wrap(prev.yaw - heading);
         if o.time_since_action {
             obs.push((now.t_us.saturating_sub(prev.t_us)) as f32 / 1e6);
         }
         if o.distance {
-            obs.push((along(now, prev, self.state.heading) * CM_PER_M) as f32);
+            obs.push((along(now, prev, heading) * CM_PER_M) as f32);
         }
         if o.current {
             obs.push(current as f32);
