@@ -611,10 +611,10 @@ mod tests {
         assert_eq!(e.counters().mocap_rejected, 1);
         assert_eq!(e.counters().mocap_missing, 1);
         // A non-finite action is refused before anything is sent.
-        let before = e.seq;
+        let before = e.state.seq;
         let err = e.step(&[f32::NAN; 8]).unwrap_err();
         assert!(matches!(err.downcast_ref::<LearnerError>(), Some(LearnerError::BadAction(_))), "{err}");
-        assert_eq!(e.seq, before);
+        assert_eq!(e.state.seq, before);
     }
 
     #[test]
@@ -650,7 +650,7 @@ mod tests {
         let gait = Gait::new(config.gait.clone(), &RobotConfig::builtin()).unwrap();
         let scale = 1.0 + config.action.stride_modulation * 0.5;
         let base = gait.targets(1.5 * 0.05, [scale, scale]);
-        let sent = e.targets;
+        let sent = e.state.targets;
         for i in 0..8 {
             assert!((sent[i] - (base[i] + 0.125).clamp(-1.0, 1.0)).abs() < 1e-6, "servo {i}: {} vs {}", sent[i], base[i]);
         }
@@ -663,8 +663,8 @@ mod tests {
         for _ in 0..3 {
             e.step(&[1.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).unwrap();
         }
-        assert_eq!(e.filtered[0], 0.875);
-        assert_eq!(e.filtered[1], -0.875);
+        assert_eq!(e.state.filtered[0], 0.875);
+        assert_eq!(e.state.filtered[1], -0.875);
     }
 
     #[test]
