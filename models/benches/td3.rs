@@ -6,7 +6,7 @@
 //! each critic 256×256, batch 256; one update = critic step, and every 2nd one the actor step and
 //! the Polyak updates. Host batches are uploaded each update. Median of 3 runs of 200 updates.
 //! The update paths side by side: burn's (the reference), the fused one on 1 and on 2 cores, and
-//! the fused one with bf16 matmuls on AMX (`td3.update = "fused_bf16"`) on 1 and 2 cores.
+//! the fused one with bf16 matmuls on AMX (`td3.update = "fused_bf16"`, one core).
 //! The PyTorch figures are the anchors measured on this machine kind (torch 2.15 CPU).
 
 use std::time::Instant;
@@ -83,10 +83,10 @@ fn main() {
         backends.push(("ndarray", Backend::Ndarray));
     }
     let x86v4 = if cfg!(feature = "x86-v4") { "+x86-v4" } else { "" };
-    let paths = [UpdatePath::Burn, UpdatePath::FusedOneThread, UpdatePath::Fused, UpdatePath::FusedBf16OneThread, UpdatePath::FusedBf16];
+    let paths = [UpdatePath::Burn, UpdatePath::FusedOneThread, UpdatePath::Fused, UpdatePath::FusedBf16];
     let amx = if quaid_models::amx::available() { "AMX" } else { "no AMX here: emulated" };
-    let (bf1, bf2) = (format!("fused bf16 ({amx}), 1 core"), format!("fused bf16 ({amx}), 2 cores"));
-    let names = ["burn autodiff + optimizer, 1 core (the reference)", "fused, 1 core", "fused, 2 cores (the default)", &bf1, &bf2];
+    let bf16 = format!("fused bf16 ({amx}), 1 core");
+    let names = ["burn autodiff + optimizer, 1 core (the reference)", "fused, 1 core", "fused, 2 cores (the default)", &bf16];
     println!("TD3 update (obs {OBS}, act {ACT}), updates/s, median of 3×200, the paths interleaved; PyTorch 2.15: 219/s on 2 threads, 165/s on 1 (anchors)");
     println!("| backend | update | 256×256, batch 256 | ratio to burn | ratio to PyTorch 2 threads | 128×128, batch 256 | ratio to burn |");
     println!("|---|---|---|---|---|---|---|");

@@ -54,17 +54,16 @@ pub enum UpdatePath {
     FusedOneThread,
     /// The fused update with its matmuls' operands in bf16, on AMX where the CPU has it
     /// (`crate::amx`; f32 accumulation): not the reference's numbers — tested to learn as well.
+    /// On one thread: both vCPUs here share one tile unit, and a second thread ran slower.
     FusedBf16,
-    /// The same on one thread.
-    FusedBf16OneThread,
 }
 
 impl UpdatePath {
     fn bf16(self) -> bool {
-        matches!(self, UpdatePath::FusedBf16 | UpdatePath::FusedBf16OneThread)
+        self == UpdatePath::FusedBf16
     }
     fn two_threads(self) -> bool {
-        matches!(self, UpdatePath::Fused | UpdatePath::FusedBf16)
+        self == UpdatePath::Fused
     }
 }
 
@@ -581,8 +580,7 @@ mod tests {
 
     /// The bf16 update is not the reference's arithmetic (≈ 3 digits per product): over 4 updates
     /// of a fixed batch its losses stay within 1 % of the f32 fused update's and its parameter
-    /// steps point the same way (cosine > 0.98; 0.992 measured); it repeats bit for bit, on one
-    /// thread or two.
+    /// steps point the same way (cosine > 0.98; 0.992 measured); it repeats bit for bit.
     #[test]
     fn the_bf16_update_follows_the_f32_one_and_repeats_exactly() {
         let config = Td3Config { hidden: vec![64, 48], batch_size: 64, adam_epsilon: 1e-4, ..Td3Config::default() };
@@ -606,10 +604,8 @@ mod tests {
         let cosine = dot(&x, &y) / (dot(&x, &x) * dot(&y, &y)).sqrt();
         assert!(cosine > 0.98, "the bf16 steps point elsewhere: cosine {cosine}");
         let (again, _, again_end) = run(UpdatePath::FusedBf16);
-        let (one, _, one_end) = run(UpdatePath::FusedBf16OneThread);
         let losses = |s: &[UpdateStats]| s.iter().map(|s| s.critic_loss.to_bits()).collect::<Vec<u32>>();
         assert_eq!((losses(&again), &again_end), (losses(&bf_stats), &bf_end), "bit for bit");
-        assert_eq!((losses(&one), &one_end), (losses(&bf_stats), &bf_end), "one thread or two: the same halves, summed in the same order");
         eprintln!("bf16 on AMX: {}; cosine of the steps {cosine:.5}", crate::amx::available());
     }
 
