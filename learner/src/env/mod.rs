@@ -377,10 +377,10 @@ impl Environment for RobotEnv {
     fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
         let s: Saved = postcard::from_bytes(bytes).map_err(|e| anyhow::anyhow!("the saved environment does not decode ({e})"))?;
         ensure!(s.state.filtered.len() == self.state.filtered.len(), "the saved environment has {} actions, this one {}", s.state.filtered.len(), self.state.filtered.len());
-        if let Some(robot) = &s.robot {
-            if !self.link.restore(robot).map_err(LearnerError::Link)? {
-                eprintln!("note: the checkpoint holds a simulated robot's state; this link's robot is a real one and stays where it is");
-            }
+        if let Some(robot) = &s.robot
+            && !self.link.restore(robot).map_err(LearnerError::Link)?
+        {
+            eprintln!("note: the checkpoint holds a simulated robot's state; this link's robot is a real one and stays where it is");
         }
         self.heading_reset.set_episodes(s.heading_episodes);
         self.state = s.state;
@@ -405,7 +405,7 @@ impl Environment for RobotEnv {
             let (u, v): (f64, f64) = (rng.random(), rng.random_range(-1.0..=1.0));
             // (Not wrapped: the observation and reward take any angle, and an offset of 0 gives
             // the episode's own heading to the bit.)
-            self.state.hindsight_heading = (u < self.hindsight_fraction).then(|| self.state.heading + v * self.hindsight_rad);
+            self.state.hindsight_heading = (u < self.hindsight_fraction).then_some(self.state.heading + v * self.hindsight_rad);
         }
         let prev = self.state.last.unwrap_or(now);
         self.state.last = Some(now);
