@@ -136,18 +136,19 @@ pub(crate) fn run_episode(
         }
         h = encoder.step(&step.obs, &h);
         let next = [step.obs.as_slice(), &h].concat();
+        // The hindsight view advances too: (its state before the step, its reward); its state
+        // after the step is then in `shown`.
         let view = match (shown.as_mut(), env.hindsight()) {
             (Some((h_shown, s_shown)), Some(v)) => {
                 *h_shown = encoder.step(&v.obs, h_shown);
-                let next_shown = [v.obs.as_slice(), h_shown.as_slice()].concat();
-                Some((std::mem::replace(s_shown, next_shown.clone()), v.reward, next_shown))
+                Some((std::mem::replace(s_shown, [v.obs.as_slice(), h_shown.as_slice()].concat()), v.reward))
             }
             _ => None,
         };
         if !step.replaced {
-            match &view {
-                Some((s, r, s2)) => agent.learn(s, &action, *r, s2, step.terminal)?,
-                None => agent.learn(&state, &action, step.reward, &next, step.terminal)?,
+            match (&view, &shown) {
+                (Some((s, r)), Some((_, s2))) => agent.learn(s, &action, *r, s2, step.terminal)?,
+                _ => agent.learn(&state, &action, step.reward, &next, step.terminal)?,
             }
         }
         if step.terminal {

@@ -159,8 +159,8 @@ pub fn select(config: &TrainConfig, env: &mut dyn Environment, run: &Path, round
 }
 
 fn brief(r: &TestRound) -> String {
-    let get = |n: &str| r.metrics.iter().find(|(k, _)| k == n).map_or(f64::NAN, |(_, v)| *v);
-    format!("{:.2} m, |yaw error| {:.1}°", get("distance_m"), get("yaw_error_abs_rad").to_degrees())
+    use crate::report::metric;
+    format!("{:.2} m, |yaw error| {:.1}°", metric(r, "distance_m"), metric(r, "yaw_error_abs_rad").to_degrees())
 }
 
 #[cfg(test)]

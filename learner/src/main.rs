@@ -410,7 +410,7 @@ fn select(run: &std::path::Path, rounds: Option<usize>, seed: u64) -> Result<()>
 
 /// A test round in one line: return, distance, |yaw error|, interventions by kind.
 fn describe(r: &quaid_learner::TestRound) -> String {
-    let get = |n: &str| r.metrics.iter().find(|(k, _)| k == n).map_or(f64::NAN, |(_, v)| *v);
+    let get = |n: &str| quaid_learner::report::metric(r, n);
     format!(
         "return {:.2}, distance along the heading {:.3} m, mean |yaw error| {:.1}°, interventions {} (falls {}, stuck {}, exits {})",
         r.mean_return,
