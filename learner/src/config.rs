@@ -61,6 +61,10 @@ pub struct RunConfig {
     /// the environment that trained it) and copy the one with the best mean return to
     /// `checkpoints/selected`; 0: no selection. Not in the paper (it takes the best test round).
     pub selection_rounds: usize,
+    /// Store every training transition twice: as it happened and as its left-right mirror image
+    /// (`Environment::mirror`). Not in the paper. The replay buffer then holds
+    /// `replay_capacity / 2` steps.
+    pub mirror: bool,
     pub backend: Backend,
     /// What a training episode does when the robot leaves the platform and is put back.
     pub after_exit: AfterExit,

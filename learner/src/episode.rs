@@ -84,6 +84,14 @@ pub trait Agent {
     fn act(&mut self, state: &[f32]) -> Vec<f32>;
     /// Receives every transition that may be learned from.
     fn learn(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool) -> Result<()>;
+    /// Whether it wants each transition's mirror image too (`run.mirror`).
+    fn mirrors(&self) -> bool {
+        false
+    }
+    /// Receives a transition's mirror image, after the transition itself: stored, not a step.
+    fn learn_mirrored(&mut self, _s: &[f32], _a: &[f32], _r: f32, _s2: &[f32], _done: bool) -> Result<()> {
+        Ok(())
+    }
 }
 
 /// Test episodes: the deterministic policy, nothing learned.
@@ -120,6 +128,14 @@ pub(crate) fn run_episode(
         let state = [v.obs.as_slice(), &h].concat();
         (h, state)
     });
+    // Mirror images (`run.mirror`) of what the learner is shown, the encoder run over them.
+    let mirror = if agent.mirrors() { Some(env.mirror().ok_or_else(|| anyhow::anyhow!("run.mirror: this environment has no mirror map"))?.clone()) } else { None };
+    let mut mirrored = mirror.as_ref().map(|m| {
+        let o = m.obs.apply(env.hindsight().map_or(obs.as_slice(), |v| v.obs.as_slice()));
+        let h = encoder.step(&o, &encoder.reset());
+        let state = [o.as_slice(), &h].concat();
+        (h, state)
+    });
     let heading_offset_deg = env.heading_offset_rad().map_or(f64::NAN, f64::to_degrees);
     let kind_name = if matches!(kind, EpisodeKind::Test { .. }) { "test" } else { "train" };
     let mut record = EpisodeRecord { kind: kind_name, episode, start_step, steps: 0, ret: 0.0, metrics: vec![0.0; aggs.len()], heading_offset_deg };
@@ -145,10 +161,28 @@ pub(crate) fn run_episode(
             }
             _ => None,
         };
+        let mirror_view = match (mirror.as_ref(), mirrored.as_mut()) {
+            (Some(m), Some((h_m, s_m))) => {
+                let o = m.obs.apply(env.hindsight().map_or(step.obs.as_slice(), |v| v.obs.as_slice()));
+                *h_m = encoder.step(&o, h_m);
+                Some(std::mem::replace(s_m, [o.as_slice(), h_m.as_slice()].concat()))
+            }
+            _ => None,
+        };
         if !step.replaced {
-            match (&view, &shown) {
-                (Some((s, r)), Some((_, s2))) => agent.learn(s, &action, *r, s2, step.terminal)?,
-                _ => agent.learn(&state, &action, step.reward, &next, step.terminal)?,
+            let reward = match (&view, &shown) {
+                (Some((s, r)), Some((_, s2))) => {
+                    agent.learn(s, &action, *r, s2, step.terminal)?;
+                    *r
+                }
+                _ => {
+                    agent.learn(&state, &action, step.reward, &next, step.terminal)?;
+                    step.reward
+                }
+            };
+            // The reward's terms are all symmetric: the mirror image earns the same.
+            if let (Some(m), Some(s), Some((_, s2))) = (&mirror, &mirror_view, &mirrored) {
+                agent.learn_mirrored(s, &m.action(&action), reward, s2, step.terminal)?;
             }
         }
         if step.terminal {

@@ -75,6 +75,11 @@ impl SyncLearner {
         Ok(())
     }
 
+    /// Stores a transition that is no step of its own (a mirror image): no updates for it.
+    fn store(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool) {
+        self.replay.push(s, a, r, s2, done);
+    }
+
     /// One TD3 update on a fresh minibatch, logged; spends one unit of credit.
     fn update(&mut self, step: u64) -> Result<quaid_models::UpdateStats> {
         self.credit -= 1.0;
@@ -92,7 +97,9 @@ impl SyncLearner {
 }
 
 enum ToLearner {
-    Transition { s: Vec<f32>, a: Vec<f32>, r: f32, s2: Vec<f32>, done: bool },
+    /// `step`: a collected step (counts toward the warm-up and `updates_per_step`); else an
+    /// extra transition, only stored (a mirror image).
+    Transition { s: Vec<f32>, a: Vec<f32>, r: f32, s2: Vec<f32>, done: bool, step: bool },
     Save { dir: PathBuf, encoder_path: PathBuf, step: u64, round: Option<TestRound>, reply: SyncSender<Result<()>> },
     SaveTraining { dir: PathBuf, reply: SyncSender<Result<LearnerState>> },
     Stop,
@@ -200,7 +207,16 @@ impl LearnerService {
 impl TransitionSender {
     /// Hands a transition to the service (an error once the service has stopped).
     pub fn send(&self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool) -> Result<()> {
-        let msg = ToLearner::Transition { s: s.to_vec(), a: a.to_vec(), r, s2: s2.to_vec(), done };
+        self.send_as(s, a, r, s2, done, true)
+    }
+
+    /// Hands over a transition that is no step of its own (a mirror image): stored, no updates.
+    pub fn send_extra(&self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool) -> Result<()> {
+        self.send_as(s, a, r, s2, done, false)
+    }
+
+    fn send_as(&self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool, step: bool) -> Result<()> {
+        let msg = ToLearner::Transition { s: s.to_vec(), a: a.to_vec(), r, s2: s2.to_vec(), done, step };
         self.0.send(msg).map_err(|_| anyhow!("the learner service has stopped"))
     }
 }
@@ -249,6 +265,16 @@ impl Learner {
         }
     }
 
+    pub(crate) fn store(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool) -> Result<()> {
+        match self {
+            Learner::Sync(l) => {
+                l.store(s, a, r, s2, done);
+                Ok(())
+            }
+            Learner::Concurrent { service, sender, .. } => sender.send_extra(s, a, r, s2, done).map_err(|_| service.join_error()),
+        }
+    }
+
     pub(crate) fn save(&mut self, dir: &Path, encoder: &GruEncoder, step: u64, round: Option<&TestRound>) -> Result<()> {
         match self {
             Learner::Sync(l) => save_checkpoint(&l.td3, encoder, dir, step, round, None),
@@ -280,7 +306,8 @@ fn learner_thread(mut l: SyncLearner, rx: Receiver<ToLearner>, board: Board) -> 
     // Handles one message; false: stop.
     let handle = |msg: ToLearner, l: &mut SyncLearner| -> bool {
         match msg {
-            ToLearner::Transition { s, a, r, s2, done } => {
+            ToLearner::Transition { s, a, r, s2, done, step: false } => l.store(&s, &a, r, &s2, done),
+            ToLearner::Transition { s, a, r, s2, done, step: true } => {
                 l.replay.push(&s, &a, r, &s2, done);
                 l.received += 1;
                 if l.received >= warmup && l.replay.len() >= batch {

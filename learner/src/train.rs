@@ -11,7 +11,7 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, ensure};
 use indicatif::{ProgressBar, ProgressStyle};
 use quaid_models::Td3;
 use rand::{Rng, SeedableRng};
@@ -123,6 +123,7 @@ pub fn resume(config: &TrainConfig, env: &mut dyn Environment, out: &Path, optio
 }
 
 fn run(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &TrainOptions, resumed: Option<(PathBuf, Progress)>) -> Result<RunSummary> {
+    ensure!(!config.run.mirror || env.mirror().is_some(), "run.mirror = true, but this environment has no left-right mirror map");
     let device = config.run.backend.device()?;
     let (obs_dim, act_dim) = (env.obs_dim(), env.act_dim());
     let encoder = config.encoder.init(obs_dim, config.seed ^ 0x6e7c_0de7, &device);
@@ -350,5 +351,13 @@ impl Agent for Explorer<'_> {
         }
         *self.step += 1;
         self.learner.observe(s, a, r, s2, done, *self.step)
+    }
+
+    fn mirrors(&self) -> bool {
+        self.config.run.mirror
+    }
+
+    fn learn_mirrored(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool) -> Result<()> {
+        self.learner.store(s, a, r, s2, done)
     }
 }

@@ -798,3 +798,83 @@ fn hindsight_headings_show_the_learner_the_same_steps_toward_another_heading() {
     env.reset(EpisodeKind::Test { offset_rad: 0.0 }).unwrap();
     assert!(env.hindsight().is_none(), "test episodes are shown as they are");
 }
+
+/// The twin without noise or jitter, direct actions unfiltered at full range: an action is the
+/// servo targets.
+const TWIN_EXACT: &str = r#"
+[action]
+mode = "direct"
+filter = 0.0
+range = 1.0
+[twin.servo_link]
+jitter_s = 0.0
+readback_noise_rad = 0.0
+[twin.mocap]
+position_noise_m = 0.0
+orientation_noise_rad = 0.0
+dropout_probability = 0.0
+"#;
+
+#[test]
+fn the_twin_driven_by_mirrored_commands_walks_the_mirror_image() {
+    let config = config(TWIN_EXACT);
+    let robot = quaid_learner::twin::robot_config(&config).unwrap();
+    let env = || RobotEnv::new(open_link(&config.link, seeded_twin(&config)).unwrap(), &config, &robot, Duration::from_secs(2)).unwrap();
+    let (mut a, mut b) = (env(), env());
+    let m = a.mirror().unwrap().clone();
+    // A trot turning left (left stride short), and its mirror image: a trot turning right.
+    let gait = quaid_robot::Gait::new(config.gait.clone(), &robot).unwrap();
+    let (obs_a, obs_b) = (a.reset(EpisodeKind::Test { offset_rad: 0.0 }).unwrap(), b.reset(EpisodeKind::Test { offset_rad: 0.0 }).unwrap());
+    // The default observation ends with the clock (sin, cos): a time signal, the same in both.
+    let physical = 0..obs_a.len() - 2;
+    let image = m.obs.apply(&obs_a);
+    assert!(physical.clone().all(|i| (image[i] - obs_b[i]).abs() < 1e-3), "standing, the robot is its own mirror image: {image:?} vs {obs_b:?}");
+    let (yaw_error, roll) = (3, 5);
+    let (mut worst, mut size) = (vec![0f32; obs_a.len()], vec![0f32; obs_a.len()]);
+    let mut returns = (0f32, 0f32);
+    // One second: contact dynamics are chaotic (rapier's solver order and rounding are not
+    // mirror-symmetric), and the two runs drift apart beyond it.
+    for k in 0..20 {
+        let targets = gait.targets(k as f64 * 0.05 * config.gait.frequency_hz, [0.4, 1.4]);
+        let (sa, sb) = (a.step(&targets).unwrap(), b.step(&m.action(&targets)).unwrap());
+        assert!(!(sa.truncated || sa.terminal || sb.truncated || sb.terminal), "step {k}: the turning trot fell or was stopped");
+        // (Σ|r|, Σ|r − r'|)
+        returns.0 += sa.reward.abs();
+        returns.1 += (sa.reward - sb.reward).abs();
+        let image = m.obs.apply(&sa.obs);
+        for i in physical.clone() {
+            worst[i] = worst[i].max((image[i] - sb.obs[i]).abs());
+            size[i] = size[i].max((image[i] - sa.obs[i]).abs());
+        }
+    }
+    let turned = m.obs.apply(&a.step(&[0.0; 8]).unwrap().obs)[yaw_error];
+    eprintln!("returns {returns:?}, turned {:.1}°; per part, |mirror(a) − b| {worst:?}, |mirror(a) − a| {size:?}", turned.to_degrees());
+    assert!(turned.abs() > 3f32.to_radians(), "the trot turned only {:.1}°", turned.to_degrees());
+    assert!(returns.1 < 0.15 * returns.0, "Σ|r| and Σ|r − r'| {returns:?}: the reward is symmetric");
+    assert!(worst[yaw_error] < 0.6f32.to_radians() && worst[roll] < 0.6f32.to_radians(), "{worst:?}");
+    // Every part the mirror changes is explained by it: the mirrored run is ten times closer to
+    // the image than to the run itself.
+    for i in physical.filter(|&i| size[i] > 1e-3) {
+        assert!(worst[i] < 0.1 * size[i], "part {i}: {} from the image, {} between image and original", worst[i], size[i]);
+    }
+}
+
+#[test]
+fn with_run_mirror_each_step_is_stored_twice_and_earns_one_update() {
+    let (plain, plain_summary) = twin_run(&config(TWIN_SHORT), "mirror-off");
+    let mirrored = config(&TWIN_SHORT.replace("replay_capacity = 1000", "replay_capacity = 1000\nmirror = true"));
+    let (a, summary) = twin_run(&mirrored, "mirror-a");
+    let (b, _) = twin_run(&mirrored, "mirror-b");
+    assert_eq!(summary.updates, plain_summary.updates, "updates per collected step, not per stored transition");
+    assert_eq!(summary.transitions, 2 * plain_summary.transitions);
+    let read = |d: &PathBuf, f: &str| std::fs::read_to_string(d.join(f)).unwrap();
+    let train_rows = |d: &PathBuf| read(d, "episodes.csv").lines().filter(|l| l.starts_with("train")).take(2).map(String::from).collect::<Vec<_>>();
+    assert_eq!(train_rows(&plain), train_rows(&a), "the warm-up's episodes are what the robot did");
+    assert_ne!(read(&plain, "updates.csv"), read(&a, "updates.csv"), "the learner saw the mirror images");
+    for f in ["updates.csv", "episodes.csv", "tests.csv"] {
+        assert_eq!(read(&a, f), read(&b, f), "{f}: the same seed gives the same run");
+    }
+    for d in [plain, a, b] {
+        std::fs::remove_dir_all(d).ok();
+    }
+}

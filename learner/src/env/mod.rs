@@ -16,10 +16,12 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 mod action;
+mod mirror;
 mod observation;
 mod reward;
 
 pub use action::act_dim;
+pub use mirror::{Affine, Mirror};
 use action::NOMINAL_PERIOD_S;
 use reward::{CM_PER_M, StepMeasures, metric_row};
 pub use reward::{ROBOT_METRICS, RewardTerms};
@@ -87,6 +89,11 @@ pub trait Environment {
     fn hindsight(&self) -> Option<&Hindsight> {
         None
     }
+    /// The left-right mirror map of observations and actions, where the environment has one:
+    /// with `run.mirror`, each training transition is also stored as its mirror image.
+    fn mirror(&self) -> Option<&Mirror> {
+        None
+    }
     /// Sets a new target heading mid-episode (trajectory following: a heading controller sets
     /// atan2(waypoint − position) every few seconds). Refused where there is no heading.
     fn set_heading(&mut self, _heading_rad: f64) -> Result<()> {
@@ -132,6 +139,8 @@ pub struct RobotEnv {
     hindsight_rad: f64,
     /// The last reset's or step's view toward the hindsight heading.
     hindsight: Option<Hindsight>,
+    /// The left-right mirror map.
+    mirror: Mirror,
     /// How long an outage is ridden out (`link.outage_limit_s`).
     outage_limit: Duration,
     clock: Instant,
@@ -240,6 +249,7 @@ impl RobotEnv {
             hindsight_fraction: config.heading.hindsight_fraction,
             hindsight_rad: config.heading.hindsight_deg.to_radians(),
             hindsight: None,
+            mirror: Mirror::new(robot, &config.observation, config.action.mode, config.action.range),
             outage_limit: config.link.outage_limit(),
             clock: Instant::now(),
         })
@@ -349,6 +359,10 @@ impl Environment for RobotEnv {
 
     fn hindsight(&self) -> Option<&Hindsight> {
         self.hindsight.as_ref()
+    }
+
+    fn mirror(&self) -> Option<&Mirror> {
+        Some(&self.mirror)
     }
 
     fn set_heading(&mut self, heading_rad: f64) -> Result<()> {
