@@ -45,6 +45,12 @@ pub struct RunConfig {
     pub episode_steps: usize,
     pub warmup_steps: usize,
     pub exploration_noise: f64,
+    /// Gait mode: a steering offset N(0, σ = this), drawn every `turn_noise_hold_steps` steps,
+    /// added to the left stride action and taken from the right one, so that exploration turns
+    /// the robot for seconds at a time (white noise per step averages out). 0: off. Not in the
+    /// paper.
+    pub turn_noise: f64,
+    pub turn_noise_hold_steps: usize,
     pub schedule: Schedule,
     pub updates_per_step: f64,
     pub replay_capacity: usize,
@@ -215,6 +221,9 @@ impl TrainConfig {
         ensure!(r.episodes > 0, "run.episodes must be at least 1");
         ensure!(r.episode_steps > 0, "run.episode_steps must be at least 1, got 0");
         ensure!(r.exploration_noise.is_finite() && r.exploration_noise >= 0.0, "run.exploration_noise must be ≥ 0, got {}", r.exploration_noise);
+        ensure!(r.turn_noise.is_finite() && r.turn_noise >= 0.0, "run.turn_noise must be ≥ 0, got {}", r.turn_noise);
+        ensure!(r.turn_noise == 0.0 || self.action.mode == ActionMode::Gait, "run.turn_noise = {} steers through the stride actions of action.mode = \"gait\" (this configuration's mode is direct)", r.turn_noise);
+        ensure!(r.turn_noise_hold_steps > 0, "run.turn_noise_hold_steps must be at least 1");
         ensure!(r.updates_per_step.is_finite() && r.updates_per_step >= 0.0, "run.updates_per_step must be ≥ 0, got {}", r.updates_per_step);
         ensure!(r.replay_capacity >= self.td3.batch_size, "run.replay_capacity ({}) must hold at least one batch (td3.batch_size = {})", r.replay_capacity, self.td3.batch_size);
         ensure!(r.test_every > 0, "run.test_every must be at least 1");
@@ -292,12 +301,21 @@ mod tests {
         assert!(err("[action]\nfilter = 1.0").contains("action.filter"));
         assert!(err("[td3]\ngamma = 1.5").contains("td3.gamma"));
         assert!(err("seed = ").contains("not valid TOML"));
+        assert!(err("[run]\nturn_noise = 0.3\n[action]\nmode = \"direct\"").contains("run.turn_noise = 0.3 steers through the stride actions"));
+        assert!(err("[run]\nturn_noise = -1.0").contains("run.turn_noise must be ≥ 0"));
         assert!(err("[link]\nkind = \"mqtt\"").contains("robot"), "{}", err("[link]\nkind = \"mqtt\""));
         assert!(format!("{:#}", TrainConfig::load(Path::new("/nonexistent/train.toml")).unwrap_err()).contains("/nonexistent/train.toml"));
     }
 
     #[test]
     fn the_shipped_configs_load() {
+        for entry in std::fs::read_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs")).unwrap() {
+            let path = entry.unwrap().path();
+            // (experiment.toml is the experiment's own format.)
+            if path.extension().is_some_and(|e| e == "toml") && !path.ends_with("experiment.toml") {
+                TrainConfig::load(&path).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
+            }
+        }
         for s in ["yaw", "uniform", "normal"] {
             let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("configs/paper-{s}.toml"));
             let c = TrainConfig::load(&path).unwrap();

@@ -14,6 +14,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, ensure};
 use indicatif::{ProgressBar, ProgressStyle};
 use quaid_models::Td3;
+use quaid_robot::NUM_SERVOS;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -217,7 +218,7 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &Tr
         while p.step < total {
             let start_step = p.step;
             let limit = config.run.episode_steps.min((total - p.step) as usize);
-            let mut agent = Explorer { learner: &mut learner, step: &mut p.step, rng: &mut p.rng, noise, act_dim, config, stop: options.stop.as_deref() };
+            let mut agent = Explorer { learner: &mut learner, step: &mut p.step, rng: &mut p.rng, noise, act_dim, config, stop: options.stop.as_deref(), turn: 0.0, acts: 0 };
             let record = run_episode(env, &encoder, EpisodeKind::Train { steps: start_step }, limit, p.episode, start_step, &mut agent)?;
             write_episode(&mut episodes_csv, &record)?;
             let step = p.step;
@@ -329,6 +330,9 @@ struct Explorer<'a> {
     act_dim: usize,
     config: &'a TrainConfig,
     stop: Option<&'a std::sync::atomic::AtomicBool>,
+    /// The episode's steering offset (`run.turn_noise`) and the policy actions taken so far.
+    turn: f32,
+    acts: usize,
 }
 
 impl Agent for Explorer<'_> {
@@ -336,8 +340,19 @@ impl Agent for Explorer<'_> {
         if *self.step < self.config.run.warmup_steps as u64 {
             return (0..self.act_dim).map(|_| self.rng.random_range(-1.0..=1.0)).collect();
         }
-        let explore = self.config.run.exploration_noise > 0.0;
-        let action = self.learner.act(state);
+        let run = &self.config.run;
+        let explore = run.exploration_noise > 0.0;
+        let mut action = self.learner.act(state);
+        if run.turn_noise > 0.0 {
+            if self.acts % run.turn_noise_hold_steps == 0 {
+                let z: f64 = self.rng.sample(rand_distr::StandardNormal);
+                self.turn = (run.turn_noise * z) as f32;
+            }
+            // Gait mode's actions: eight servo residuals, then the left and right stride scales.
+            action[NUM_SERVOS] += self.turn;
+            action[NUM_SERVOS + 1] -= self.turn;
+        }
+        self.acts += 1;
         action.into_iter().map(|a| (a + if explore { self.noise.sample(self.rng) as f32 } else { 0.0 }).clamp(-1.0, 1.0)).collect()
     }
 

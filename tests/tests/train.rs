@@ -878,3 +878,22 @@ fn with_run_mirror_each_step_is_stored_twice_and_earns_one_update() {
         std::fs::remove_dir_all(d).ok();
     }
 }
+
+#[test]
+fn turn_noise_steers_exploration_and_repeats_exactly() {
+    let (plain, _) = twin_run(&config(TWIN_SHORT), "turn-off");
+    let turning = config(&TWIN_SHORT.replace("replay_capacity = 1000", "replay_capacity = 1000\nturn_noise = 0.5\nturn_noise_hold_steps = 10"));
+    let (a, _) = twin_run(&turning, "turn-a");
+    let (b, _) = twin_run(&turning, "turn-b");
+    let read = |d: &PathBuf, f: &str| std::fs::read_to_string(d.join(f)).unwrap();
+    let train_rows = |d: &PathBuf| read(d, "episodes.csv").lines().filter(|l| l.starts_with("train")).map(String::from).collect::<Vec<_>>();
+    let (rows_plain, rows_a) = (train_rows(&plain), train_rows(&a));
+    assert_eq!(rows_plain[..2], rows_a[..2], "the warm-up (random actions) has no turn noise");
+    assert_ne!(rows_plain[2..], rows_a[2..], "after it, the robot is steered");
+    for f in ["updates.csv", "episodes.csv", "tests.csv"] {
+        assert_eq!(read(&a, f), read(&b, f), "{f}: the same seed gives the same run");
+    }
+    for d in [plain, a, b] {
+        std::fs::remove_dir_all(d).ok();
+    }
+}
