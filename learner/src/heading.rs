@@ -43,7 +43,7 @@ impl HeadingReset {
             HeadingStrategy::UniformThenNormal if steps < c.switch_after_steps => uniform(rng, c.half_width_deg),
             HeadingStrategy::UniformThenNormal => normal(rng, c.sigma_deg),
             HeadingStrategy::Curriculum => uniform(rng, self.curriculum_half_width_deg(steps)),
-            HeadingStrategy::Alternating if episode % 2 == 0 => 0.0,
+            HeadingStrategy::Alternating if episode.is_multiple_of(2) => 0.0,
             HeadingStrategy::Alternating => uniform(rng, c.half_width_deg),
         }
     }

@@ -210,7 +210,7 @@ mod tests {
         let path = dir.join("replay.log");
         let push = |r: &mut Replay, k: usize| {
             let k = k as f32;
-            r.push(&[k, k.sin()], &[-k], k * 0.5, &[k + 1.0, f32::NAN], k as usize % 3 == 0);
+            r.push(&[k, k.sin()], &[-k], k * 0.5, &[k + 1.0, f32::NAN], (k as usize).is_multiple_of(3));
         };
         let mut a = Replay::new(4, 2, 1);
         a.log_to(&path).unwrap();

@@ -344,7 +344,7 @@ impl Agent for Explorer<'_> {
         let explore = run.exploration_noise > 0.0;
         let mut action = self.learner.act(state);
         if run.turn_noise > 0.0 {
-            if self.acts % run.turn_noise_hold_steps == 0 {
+            if self.acts.is_multiple_of(run.turn_noise_hold_steps) {
                 let z: f64 = self.rng.sample(rand_distr::StandardNormal);
                 self.turn = (run.turn_noise * z) as f32;
             }

@@ -80,10 +80,11 @@ pub fn follow(env: &mut dyn Environment, encoder: &GruEncoder, agent: &mut dyn A
     let mut t = t0;
     let mut frames: Vec<Frame> = Vec::new();
     loop {
-        if frame_every_s > 0.0 && frames.last().is_none_or(|f| t - t0 - f.t_s >= frame_every_s - 1e-9) {
-            if let Some(body) = env.body() {
-                frames.push(Frame { t_s: t - t0, row: rows.len(), body });
-            }
+        if frame_every_s > 0.0
+            && frames.last().is_none_or(|f| t - t0 - f.t_s >= frame_every_s - 1e-9)
+            && let Some(body) = env.body()
+        {
+            frames.push(Frame { t_s: t - t0, row: rows.len(), body });
         }
         let reached_before = ctl.reached();
         let event = match ctl.step(t - t0, p) {

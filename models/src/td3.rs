@@ -282,7 +282,7 @@ impl Td3 {
 
         // Delayed actor, then all targets move towards the online networks.
         let mut actor_loss_value = None;
-        if self.updates % self.config.policy_delay as u64 == 0 {
+        if self.updates.is_multiple_of(self.config.policy_delay as u64) {
             // Through a plain snapshot of the critic: the gradient reaches the action only.
             let actor_loss = critic.valid().q1(obs_ad.clone(), actor.forward(obs_ad)).mean().neg();
             actor_loss_value = Some(host(actor_loss.clone().without_autodiff().reshape([1, 1]))[0]);
@@ -303,7 +303,7 @@ impl Td3 {
         let normal = Normal::new(0.0, c.policy_noise.max(1e-12)).expect("finite σ");
         let noise: Vec<f32> = (0..b.len * self.act_dim).map(|_| if c.policy_noise > 0.0 { normal.sample(&mut self.rng) as f32 } else { 0.0 }).collect();
         let hyper = fused::Hyper { gamma: c.gamma as f32, noise_clip: c.noise_clip as f32, batch: b.len };
-        let actor_step = self.updates % c.policy_delay as u64 == 0;
+        let actor_step = self.updates.is_multiple_of(c.policy_delay as u64);
         let nets = self.fused.as_mut().expect("fused networks");
         let (critic_loss, q_mean, actor_loss) = fused::update(
             nets,

@@ -320,7 +320,7 @@ impl Renderer {
         let light = Vector3::new(0.3f32, -0.5, 0.8).normalize();
         let mut bytes = Vec::with_capacity(scene.triangles.len() * 3 * 32);
         for (v, colour, lit) in &scene.triangles {
-            let [a, b, c] = v.map(|p| Vector3::from(p));
+            let [a, b, c] = v.map(Vector3::from);
             let shade = if *lit { 0.45 + 0.55 * (b - a).cross(&(c - a)).try_normalize(1e-12).map_or(0.0, |n| n.dot(&light).abs()) } else { 1.0 };
             for p in [a, b, c] {
                 let clip = vp * p.push(1.0);

@@ -641,7 +641,7 @@ fn a_diverging_update_stops_the_run_before_anything_non_finite_is_saved() {
 /// a crash loses at most that many steps.
 #[test]
 fn checkpoints_are_saved_every_n_steps_between_test_rounds() {
-    let config = config(&format!("{SMALL}").replace("warmup_steps = 300", "warmup_steps = 300\ncheckpoint_every_steps = 100"));
+    let config = config(&SMALL.replace("warmup_steps = 300", "warmup_steps = 300\ncheckpoint_every_steps = 100"));
     let out = out_dir("every");
     let mut env = Failing { inner: Reach { x: [0.0; 2], rng: 9 }, steps: 0, fail_at: 1000 };
     train(&config, &mut env, &out, &TrainOptions::default()).unwrap_err();
