@@ -318,12 +318,12 @@ fn count(n: impl Into<u64>, what: &str) -> String {
 }
 
 /// The training configuration of a checkpoint: `--config`, else the one inside it (a shipped
-/// policy), else the run's two levels up.
+/// policy), else the run's: two levels up (`RUN/checkpoints/best`), three for a candidate
+/// (`RUN/checkpoints/candidates/step-N`).
 fn checkpoint_config(checkpoint: &std::path::Path, config: &Option<PathBuf>) -> Result<TrainConfig> {
     let config_path = match config {
         Some(p) => p.clone(),
-        None if checkpoint.join("config.toml").is_file() => checkpoint.join("config.toml"),
-        None => checkpoint.join("../../config.toml"),
+        None => ["config.toml", "../../config.toml", "../../../config.toml"].iter().map(|p| checkpoint.join(p)).find(|p| p.is_file()).unwrap_or_else(|| checkpoint.join("../../config.toml")),
     };
     TrainConfig::load(&config_path).with_context(|| format!("the run's configuration (pass --config if {} is not it)", config_path.display()))
 }
@@ -573,4 +573,27 @@ fn print_summary(s: &Summary) {
     println!("max tilt         {:.1}°", s.max_tilt_deg);
     println!("interventions    {}", s.interventions);
     println!("speed            {:.0} control steps/s, {:.0}× real time", s.control_steps_per_s, s.real_time_factor);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_checkpoint_finds_its_runs_configuration() {
+        let run = std::env::temp_dir().join(format!("quaid-checkpoint-config-{}", std::process::id()));
+        let candidate = run.join("checkpoints/candidates/step-5");
+        std::fs::create_dir_all(&candidate).unwrap();
+        std::fs::create_dir_all(run.join("checkpoints/best")).unwrap();
+        std::fs::write(run.join("config.toml"), "seed = 7\n").unwrap();
+        for dir in [run.join("checkpoints/best"), candidate.clone()] {
+            assert_eq!(checkpoint_config(&dir, &None).unwrap().seed, 7, "{}", dir.display());
+        }
+        // A shipped policy carries its own.
+        std::fs::write(candidate.join("config.toml"), "seed = 9\n").unwrap();
+        assert_eq!(checkpoint_config(&candidate, &None).unwrap().seed, 9);
+        std::fs::remove_dir_all(&run).unwrap();
+        let err = format!("{:#}", checkpoint_config(&run.join("checkpoints/best"), &None).unwrap_err());
+        assert!(err.contains("pass --config"), "{err}");
+    }
 }
