@@ -867,16 +867,9 @@ fn with_run_mirror_each_step_is_stored_twice_and_earns_one_update() {
     let (b, _) = twin_run(&mirrored, "mirror-b");
     assert_eq!(summary.updates, plain_summary.updates, "updates per collected step, not per stored transition");
     assert_eq!(summary.transitions, 2 * plain_summary.transitions);
-    let read = |d: &PathBuf, f: &str| std::fs::read_to_string(d.join(f)).unwrap();
-    let train_rows = |d: &PathBuf| read(d, "episodes.csv").lines().filter(|l| l.starts_with("train")).take(2).map(String::from).collect::<Vec<_>>();
-    assert_eq!(train_rows(&plain), train_rows(&a), "the warm-up's episodes are what the robot did");
+    assert_eq!(train_rows(&plain)[..2], train_rows(&a)[..2], "the warm-up's episodes are what the robot did");
     assert_ne!(read(&plain, "updates.csv"), read(&a, "updates.csv"), "the learner saw the mirror images");
-    for f in ["updates.csv", "episodes.csv", "tests.csv"] {
-        assert_eq!(read(&a, f), read(&b, f), "{f}: the same seed gives the same run");
-    }
-    for d in [plain, a, b] {
-        std::fs::remove_dir_all(d).ok();
-    }
+    same_runs_then_remove(plain, a, b);
 }
 
 #[test]
@@ -885,15 +878,27 @@ fn turn_noise_steers_exploration_and_repeats_exactly() {
     let turning = config(&TWIN_SHORT.replace("replay_capacity = 1000", "replay_capacity = 1000\nturn_noise = 0.5\nturn_noise_hold_steps = 10"));
     let (a, _) = twin_run(&turning, "turn-a");
     let (b, _) = twin_run(&turning, "turn-b");
-    let read = |d: &PathBuf, f: &str| std::fs::read_to_string(d.join(f)).unwrap();
-    let train_rows = |d: &PathBuf| read(d, "episodes.csv").lines().filter(|l| l.starts_with("train")).map(String::from).collect::<Vec<_>>();
     let (rows_plain, rows_a) = (train_rows(&plain), train_rows(&a));
     assert_eq!(rows_plain[..2], rows_a[..2], "the warm-up (random actions) has no turn noise");
     assert_ne!(rows_plain[2..], rows_a[2..], "after it, the robot is steered");
+    same_runs_then_remove(plain, a, b);
+}
+
+fn read(dir: &PathBuf, file: &str) -> String {
+    std::fs::read_to_string(dir.join(file)).unwrap()
+}
+
+/// The training episodes' rows of a run's episodes.csv.
+fn train_rows(dir: &PathBuf) -> Vec<String> {
+    read(dir, "episodes.csv").lines().filter(|l| l.starts_with("train")).map(String::from).collect()
+}
+
+/// Runs `a` and `b` (the same seed and configuration) logged the same; all three are removed.
+fn same_runs_then_remove(other: PathBuf, a: PathBuf, b: PathBuf) {
     for f in ["updates.csv", "episodes.csv", "tests.csv"] {
         assert_eq!(read(&a, f), read(&b, f), "{f}: the same seed gives the same run");
     }
-    for d in [plain, a, b] {
+    for d in [other, a, b] {
         std::fs::remove_dir_all(d).ok();
     }
 }
