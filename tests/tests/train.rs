@@ -884,12 +884,12 @@ fn turn_noise_steers_exploration_and_repeats_exactly() {
     same_runs_then_remove(plain, a, b);
 }
 
-fn read(dir: &PathBuf, file: &str) -> String {
+fn read(dir: &std::path::Path, file: &str) -> String {
     std::fs::read_to_string(dir.join(file)).unwrap()
 }
 
 /// The training episodes' rows of a run's episodes.csv.
-fn train_rows(dir: &PathBuf) -> Vec<String> {
+fn train_rows(dir: &std::path::Path) -> Vec<String> {
     read(dir, "episodes.csv").lines().filter(|l| l.starts_with("train")).map(String::from).collect()
 }
 
