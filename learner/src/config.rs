@@ -222,7 +222,7 @@ impl TrainConfig {
         ensure!(r.episode_steps > 0, "run.episode_steps must be at least 1, got 0");
         ensure!(r.exploration_noise.is_finite() && r.exploration_noise >= 0.0, "run.exploration_noise must be ≥ 0, got {}", r.exploration_noise);
         ensure!(r.turn_noise.is_finite() && r.turn_noise >= 0.0, "run.turn_noise must be ≥ 0, got {}", r.turn_noise);
-        ensure!(r.turn_noise == 0.0 || self.action.mode == ActionMode::Gait, "run.turn_noise = {} steers through the stride actions of action.mode = \"gait\" (this configuration's mode is direct)", r.turn_noise);
+        ensure!(r.turn_noise == 0.0 || self.action.mode == ActionMode::Gait, "run.turn_noise = {} steers through the stride actions of action.mode = \"gait\" (this configuration's mode is direct: set run.turn_noise = 0)", r.turn_noise);
         ensure!(r.turn_noise_hold_steps > 0, "run.turn_noise_hold_steps must be at least 1");
         ensure!(r.updates_per_step.is_finite() && r.updates_per_step >= 0.0, "run.updates_per_step must be ≥ 0, got {}", r.updates_per_step);
         ensure!(r.replay_capacity >= self.td3.batch_size, "run.replay_capacity ({}) must hold at least one batch (td3.batch_size = {})", r.replay_capacity, self.td3.batch_size);

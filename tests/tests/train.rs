@@ -802,6 +802,8 @@ fn hindsight_headings_show_the_learner_the_same_steps_toward_another_heading() {
 /// The twin without noise or jitter, direct actions unfiltered at full range: an action is the
 /// servo targets.
 const TWIN_EXACT: &str = r#"
+[run]
+turn_noise = 0.0
 [action]
 mode = "direct"
 filter = 0.0
