@@ -876,7 +876,7 @@ fn with_run_mirror_each_step_is_stored_twice_and_earns_one_update() {
 
 #[test]
 fn turn_noise_steers_exploration_and_repeats_exactly() {
-    let (plain, _) = twin_run(&config(TWIN_SHORT), "turn-off");
+    let (plain, _) = twin_run(&config(&TWIN_SHORT.replace("replay_capacity = 1000", "replay_capacity = 1000\nturn_noise = 0.0")), "turn-off");
     let turning = config(&TWIN_SHORT.replace("replay_capacity = 1000", "replay_capacity = 1000\nturn_noise = 0.5\nturn_noise_hold_steps = 10"));
     let (a, _) = twin_run(&turning, "turn-a");
     let (b, _) = twin_run(&turning, "turn-b");
