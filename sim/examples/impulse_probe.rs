@@ -39,6 +39,17 @@ fn main() {
         let k = names.iter().position(|n| n == &j.name).unwrap();
         h.joints[k].joint
     }).collect();
+    if std::env::var("ARM").is_ok() {
+        w.step(); // the links' mass properties from the URDF are in place after a first step
+        for j in &joints {
+            let b = w.impulse_joints.get(*j).unwrap().body2();
+            let rb = &mut w.bodies[b];
+            // The armature as extra link inertia (isotropic: an approximation of joint-space armature).
+            let mp = rb.mass_properties().local_mprops;
+            let mp = MassProperties::with_principal_inertia_frame(mp.local_com, mp.mass(), mp.principal_inertia() + Vec3::splat(0.0005), mp.principal_inertia_local_frame);
+            rb.set_additional_mass_properties(mp, true);
+        }
+    }
     let mut setpoint: Vec<f32> = robot.joints.iter().map(|j| j.to_angle(0.0)).collect();
     let speed = 7.48f32;
     let dt = 1.0 / hz;
