@@ -452,8 +452,9 @@ fn a_shipped_policy_follows_the_line_and_the_quasi_circle() {
     use quaid_learner::course::{Course, FollowConfig};
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../learner/results/policies/paper-normal");
     let config = TrainConfig::load(&dir.join("config.toml")).unwrap();
-    // (course, heading period, most cross-track error allowed): measured the line in 7.7 s,
-    // 0.21 m off it at most; the circle in 20.9 s, 0.28 m off at most (period 1 s: at 0.4 m/s
+    // (course, heading period, most cross-track error allowed): measured (the policy shipped on
+    // 2026-12-15) the line in 6.7 s, 0.09 m off it at most; the circle in 20.4 s, 0.29 m off at
+    // most (the one before: 7.7 s, 0.21 m; 20.9 s, 0.28 m) (period 1 s: at 0.4 m/s
     // the paper's 5 s carries this robot off the platform between headings).
     for (name, period_s, max_xt) in [("line", 5.0, 0.35), ("quasi_circle", 1.0, 0.45)] {
         let course = Course::load(name).unwrap();
