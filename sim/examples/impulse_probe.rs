@@ -1,9 +1,10 @@
 //! A probe for the twin's speed (BENCHMARKS.md): the builtin robot on rapier impulse joints
 //! instead of the twin's multibody, driven by the default open-loop trot for 20 s through joint
-//! motors with the servo's gains and slew — no armature, joint friction, noise or mocap. Compare
-//! with `quaid sim --duration 20 --json` (the twin, the same trot) in the same sitting.
+//! motors with the servo's gains and slew — no joint friction, noise or mocap, and the armature
+//! only with `ARM=1` (as isotropic link inertia). Compare with `quaid sim --duration 20 --json`
+//! (the twin, the same trot) in the same sitting.
 //!
-//!     HZ=200 cargo run --example impulse_probe -p quaid-sim
+//!     HZ=200 [ARM=1] cargo run --example impulse_probe -p quaid-sim
 use quaid_sim::scripted::Script;
 use quaid_sim::TwinConfig;
 use rapier3d::prelude::*;
