@@ -14,7 +14,6 @@ use std::time::Instant;
 use anyhow::{Context, Result, ensure};
 use indicatif::{ProgressBar, ProgressStyle};
 use quaid_models::Td3;
-use quaid_robot::NUM_SERVOS;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -126,7 +125,7 @@ pub fn resume(config: &TrainConfig, env: &mut dyn Environment, out: &Path, optio
 fn run(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &TrainOptions, resumed: Option<(PathBuf, Progress)>) -> Result<RunSummary> {
     ensure!(!config.run.mirror || env.mirror().is_some(), "run.mirror = true, but this environment has no left-right mirror map");
     let device = config.run.backend.device()?;
-    let (obs_dim, act_dim) = (env.obs_dim(), env.act_dim());
+    let (obs_dim, act_dim, stride) = (env.obs_dim(), env.act_dim(), env.stride_actions());
     let encoder = config.encoder.init(obs_dim, config.seed ^ 0x6e7c_0de7, &device);
     let state_dim = obs_dim + encoder.hidden();
     let mut td3 = Td3::new(config.td3.clone(), state_dim, act_dim, config.seed, &device);
@@ -218,7 +217,7 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &Tr
         while p.step < total {
             let start_step = p.step;
             let limit = config.run.episode_steps.min((total - p.step) as usize);
-            let mut agent = Explorer { learner: &mut learner, step: &mut p.step, rng: &mut p.rng, noise, act_dim, config, stop: options.stop.as_deref(), turn: 0.0, acts: 0 };
+            let mut agent = Explorer { learner: &mut learner, step: &mut p.step, rng: &mut p.rng, noise, act_dim, config, stop: options.stop.as_deref(), stride, turn: 0.0, acts: 0 };
             let record = run_episode(env, &encoder, EpisodeKind::Train { steps: start_step }, limit, p.episode, start_step, &mut agent)?;
             write_episode(&mut episodes_csv, &record)?;
             let step = p.step;
@@ -330,7 +329,9 @@ struct Explorer<'a> {
     act_dim: usize,
     config: &'a TrainConfig,
     stop: Option<&'a std::sync::atomic::AtomicBool>,
-    /// The episode's steering offset (`run.turn_noise`) and the policy actions taken so far.
+    /// The environment's stride actions (left, right), which `run.turn_noise` steers through,
+    /// the episode's steering offset and the policy actions taken so far.
+    stride: Option<[usize; 2]>,
     turn: f32,
     acts: usize,
 }
@@ -343,14 +344,15 @@ impl Agent for Explorer<'_> {
         let run = &self.config.run;
         let explore = run.exploration_noise > 0.0;
         let mut action = self.learner.act(state);
-        if run.turn_noise > 0.0 {
+        if let Some([left, right]) = self.stride
+            && run.turn_noise > 0.0
+        {
             if self.acts.is_multiple_of(run.turn_noise_hold_steps) {
                 let z: f64 = self.rng.sample(rand_distr::StandardNormal);
                 self.turn = (run.turn_noise * z) as f32;
             }
-            // Gait mode's actions: eight servo residuals, then the left and right stride scales.
-            action[NUM_SERVOS] += self.turn;
-            action[NUM_SERVOS + 1] -= self.turn;
+            action[left] += self.turn;
+            action[right] -= self.turn;
         }
         self.acts += 1;
         action.into_iter().map(|a| (a + if explore { self.noise.sample(self.rng) as f32 } else { 0.0 }).clamp(-1.0, 1.0)).collect()

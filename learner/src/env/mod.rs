@@ -94,6 +94,11 @@ pub trait Environment {
     fn mirror(&self) -> Option<&Mirror> {
         None
     }
+    /// The left and right stride actions' indices, where the action has them (gait mode):
+    /// `run.turn_noise` steers through them, and does nothing in an environment without.
+    fn stride_actions(&self) -> Option<[usize; 2]> {
+        None
+    }
     /// Sets a new target heading mid-episode (trajectory following: a heading controller sets
     /// atan2(waypoint − position) every few seconds). Refused where there is no heading.
     fn set_heading(&mut self, _heading_rad: f64) -> Result<()> {
@@ -363,6 +368,10 @@ impl Environment for RobotEnv {
 
     fn mirror(&self) -> Option<&Mirror> {
         Some(&self.mirror)
+    }
+
+    fn stride_actions(&self) -> Option<[usize; 2]> {
+        self.gait.as_ref().map(|_| [NUM_SERVOS, NUM_SERVOS + 1])
     }
 
     fn set_heading(&mut self, heading_rad: f64) -> Result<()> {
