@@ -1,10 +1,11 @@
 //! A probe for the twin's speed (BENCHMARKS.md): the builtin robot on rapier impulse joints
 //! instead of the twin's multibody, driven by the default open-loop trot for 20 s through joint
 //! motors with the servo's gains and slew — no joint friction, noise or mocap, and the armature
-//! only with `ARM=1` (as isotropic link inertia). Compare with `quaid sim --duration 20 --json`
-//! (the twin, the same trot) in the same sitting.
+//! only with `ARM=1` (as isotropic link inertia) or `ARM=axis` (link inertia about the joint axis
+//! only). Compare with `quaid sim --duration 20 --json` (the twin, the same trot) in the same
+//! sitting.
 //!
-//!     HZ=200 [ARM=1] cargo run --example impulse_probe -p quaid-sim
+//!     HZ=200 [ARM=1|axis] cargo run --example impulse_probe -p quaid-sim
 use quaid_sim::scripted::Script;
 use quaid_sim::TwinConfig;
 use rapier3d::prelude::*;
@@ -47,7 +48,14 @@ fn main() {
             let rb = &mut w.bodies[b];
             // The armature as extra link inertia (isotropic: an approximation of joint-space armature).
             let mp = rb.mass_properties().local_mprops;
-            let mp = MassProperties::with_principal_inertia_frame(mp.local_com, mp.mass(), mp.principal_inertia() + Vec3::splat(0.0005), mp.principal_inertia_local_frame);
+            let mp = if std::env::var("ARM").as_deref() == Ok("axis") {
+                // Only about the joint axis (in the child's frame).
+                let a = w.impulse_joints.get(*j).unwrap().data.local_axis2();
+                let outer = Mat3::from_cols(a * a.x, a * a.y, a * a.z);
+                MassProperties::with_inertia_matrix(mp.local_com, mp.mass(), mp.reconstruct_inertia_matrix() + outer * 0.0005)
+            } else {
+                MassProperties::with_principal_inertia_frame(mp.local_com, mp.mass(), mp.principal_inertia() + Vec3::splat(0.0005), mp.principal_inertia_local_frame)
+            };
             rb.set_additional_mass_properties(mp, true);
         }
     }
