@@ -211,7 +211,8 @@ pub fn run(config: &ExperimentConfig, base_dir: &Path, out: &Path, quick: bool, 
     report(config, out, &results, quick)?;
     let failures = failures.into_inner().expect("failures");
     if stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed)) {
-        bail!("stopped on request after {} of {total} runs: run the same command again to continue (the report holds what is done)", results.len());
+        return Err(anyhow::Error::new(crate::LearnerError::Stopped)
+            .context(format!("stopped on request after {} of {total} runs: run the same command again to continue (the report holds what is done)", results.len())));
     }
     if !failures.is_empty() {
         bail!("{} of {total} runs failed (the report holds the others; run the same command again to retry them):\n  {}", failures.len(), failures.join("\n  "));
@@ -248,6 +249,9 @@ fn one_run(config: &ExperimentConfig, strategy: &Strategy, seed: u64, train_conf
     if !finished(dir, total) {
         let link = open_link(train_config, twin_config(train_config)?).context("opening the link to the twin")?;
         let mut env = RobotEnv::new(link, train_config, &robot_config(train_config)?, train_config.link.telemetry_timeout())?;
+        if let Some(stop) = &stop {
+            env.stop_on(stop.clone());
+        }
         let options = TrainOptions { bar: Some(bar.clone()), stop, steps: Some(total), ..Default::default() };
         match dir.join("config.toml").is_file() {
             // A run cut off in the middle goes on from its last resumable checkpoint, exactly.

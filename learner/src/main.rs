@@ -163,6 +163,9 @@ struct ValidateArgs {
     /// Where to write validation.json and trajectory.csv (default: runs/validate-<course>).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Replace the validation already in --out (without it, one there is never overwritten).
+    #[arg(long)]
+    overwrite: bool,
 }
 
 #[derive(clap::Args)]
@@ -236,8 +239,34 @@ enum Gait {
     Crawl,
 }
 
-fn main() -> Result<()> {
-    match Cli::parse().command {
+fn main() -> Result<std::process::ExitCode> {
+    #[cfg(feature = "render")]
+    quiet_vulkan_device_select();
+    match dispatch(Cli::parse().command) {
+        // A stop on request is not a failure: say where it stopped and how to go on (no
+        // "Error:", no backtrace), and exit as a process stopped by Ctrl-C does.
+        Err(e) if matches!(e.downcast_ref::<quaid_learner::LearnerError>(), Some(quaid_learner::LearnerError::Stopped)) => {
+            eprintln!("{e}");
+            Ok(std::process::ExitCode::from(130))
+        }
+        done => done.map(|()| std::process::ExitCode::SUCCESS),
+    }
+}
+
+/// Mesa's Vulkan device-select layer asks Wayland for the display's GPU when the renderer starts,
+/// and on a machine without a session (no `XDG_RUNTIME_DIR`: a server, CI) libwayland prints
+/// "error: XDG_RUNTIME_DIR is invalid" for each probe, though rendering works. With no display
+/// there is nothing to select for: the layer is skipped (`NODEVICE_SELECT`), unless set already.
+#[cfg(feature = "render")]
+fn quiet_vulkan_device_select() {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() && std::env::var_os("NODEVICE_SELECT").is_none() {
+        // SAFETY: the first thing main does, before any other thread exists.
+        unsafe { std::env::set_var("NODEVICE_SELECT", "1") };
+    }
+}
+
+fn dispatch(command: Command) -> Result<()> {
+    match command {
         Command::Sim(args) => sim(args),
         Command::Train(args) => train(args),
         Command::Twin(args) => twin(args),
@@ -321,11 +350,41 @@ fn count(n: impl Into<u64>, what: &str) -> String {
 /// policy), else the run's: two levels up (`RUN/checkpoints/best`), three for a candidate
 /// (`RUN/checkpoints/candidates/step-N`).
 fn checkpoint_config(checkpoint: &std::path::Path, config: &Option<PathBuf>) -> Result<TrainConfig> {
+    check_checkpoint(checkpoint)?;
     let config_path = match config {
         Some(p) => p.clone(),
         None => ["config.toml", "../../config.toml", "../../../config.toml"].iter().map(|p| checkpoint.join(p)).find(|p| p.is_file()).unwrap_or_else(|| checkpoint.join("../../config.toml")),
     };
     TrainConfig::load(&config_path).with_context(|| format!("the run's configuration (pass --config if {} is not it)", config_path.display()))
+}
+
+/// A checkpoint folder is named, not a run's, and it holds a policy: say which mistake it is
+/// before anything is loaded.
+fn check_checkpoint(checkpoint: &std::path::Path) -> Result<()> {
+    let shown = checkpoint.display();
+    if checkpoint.join("config.toml").is_file() && checkpoint.join("checkpoints").is_dir() {
+        anyhow::bail!("{shown} is a run, not a checkpoint: pass one of its checkpoints, e.g. --checkpoint {}", checkpoint.join("checkpoints/best").display());
+    }
+    if !checkpoint.exists() && !quaid_learner::checkpoint::previous(checkpoint).exists() {
+        let hint = match checkpoint.file_name().and_then(|n| n.to_str()) {
+            Some("selected") => format!(" (a run writes `selected` when it finishes; a stopped run has {} and `latest`)", checkpoint.with_file_name("best").display()),
+            _ => String::new(),
+        };
+        anyhow::bail!("there is no checkpoint at {shown}{hint}");
+    }
+    anyhow::ensure!(
+        checkpoint.join("actor.bpk").is_file() || quaid_learner::checkpoint::previous(checkpoint).join("actor.bpk").is_file(),
+        "{shown} holds no checkpoint (no actor.bpk): a checkpoint is a run's checkpoints/best, latest, selected or candidates/step-N, or a shipped policy"
+    );
+    Ok(())
+}
+
+/// Fails now, not after a long evaluation, where `path` cannot be written: its folder must exist.
+fn check_writable(path: &std::path::Path) -> Result<()> {
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
+    anyhow::ensure!(dir.is_dir(), "cannot write {}: the folder {} does not exist", path.display(), dir.display());
+    anyhow::ensure!(!path.is_dir(), "cannot write {}: it is a folder", path.display());
+    Ok(())
 }
 
 fn validate(args: ValidateArgs) -> Result<()> {
@@ -337,6 +396,11 @@ fn validate(args: ValidateArgs) -> Result<()> {
         None => args.config.as_deref().map_or_else(|| Ok(TrainConfig::default()), TrainConfig::load)?,
     };
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("runs/validate-{}", course.name)));
+    anyhow::ensure!(
+        args.overwrite || !out.join("validation.json").exists(),
+        "{} already holds a validation: choose another --out, or replace it with --overwrite (nothing was written)",
+        out.display()
+    );
     #[cfg(feature = "render")]
     let frame_every_s = if args.render { quaid_learner::render::FRAME_EVERY_S } else { 0.0 };
     #[cfg(not(feature = "render"))]
@@ -373,6 +437,9 @@ fn validate(args: ValidateArgs) -> Result<()> {
 }
 
 fn eval(args: EvalArgs) -> Result<()> {
+    if let Some(path) = &args.json {
+        check_writable(path)?;
+    }
     let mut config = checkpoint_config(&args.checkpoint, &args.config)?;
     // The policy's encoder and networks are rebuilt with the training seed's shapes, then loaded;
     // only the twin gets the evaluation seed.
@@ -412,7 +479,7 @@ fn select(run: &std::path::Path, rounds: Option<usize>, seed: u64) -> Result<()>
 fn describe(r: &quaid_learner::TestRound) -> String {
     let get = |n: &str| quaid_learner::report::metric(r, n);
     format!(
-        "return {:.2}, distance along the heading {:.3} m, mean |yaw error| {:.1}°, interventions {} (falls {}, stuck {}, exits {})",
+        "return {:.2}, distance along the heading {:.3} m, mean |yaw error| {:.1}°, interventions {:.2} (falls {:.2}, stuck {:.2}, exits {:.2})",
         r.mean_return,
         get("distance_m"),
         get("yaw_error_abs_rad").to_degrees(),
@@ -427,6 +494,7 @@ fn train(args: TrainArgs) -> Result<()> {
     anyhow::ensure!(args.steps != Some(0), "--steps must be at least 1 (nothing was created)");
     let (mut config, out) = match &args.resume {
         Some(dir) => {
+            anyhow::ensure!(dir.exists(), "--resume {}: it does not exist", dir.display());
             let saved = dir.join("config.toml");
             anyhow::ensure!(saved.is_file(), "{} holds no run to resume (no config.toml)", dir.display());
             (TrainConfig::load(&saved)?, dir.clone())
@@ -455,6 +523,7 @@ fn train(args: TrainArgs) -> Result<()> {
         LinkKind::Mqtt => format!("robot `{}` via {}", config.link.robot, config.link.broker),
     };
     let stop = stop_on_signals()?;
+    env.stop_on(stop.clone());
     let options = TrainOptions { steps: args.steps, progress: !args.quiet, stop: Some(stop), ..Default::default() };
     let summary = if args.resume.is_some() {
         eprintln!("resuming {} on {on} ({:?} schedule, {:?} heading resets)", out.display(), config.run.schedule, config.heading.strategy);
@@ -523,11 +592,23 @@ fn twin(args: TwinArgs) -> Result<()> {
 /// SIGTERM ends the process at once.
 fn stop_on_signals() -> Result<std::sync::Arc<std::sync::atomic::AtomicBool>> {
     use signal_hook::consts::{SIGINT, SIGTERM};
+    use std::sync::atomic::Ordering;
     let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     for signal in [SIGINT, SIGTERM] {
         signal_hook::flag::register_conditional_shutdown(signal, 130, flag.clone()).context("installing a signal handler")?;
         signal_hook::flag::register(signal, flag.clone()).context("installing a signal handler")?;
     }
+    // The handler cannot print: a watcher says at once that the stop was heard.
+    let watched = flag.clone();
+    std::thread::Builder::new()
+        .name("stop watcher".into())
+        .spawn(move || {
+            while !watched.load(Ordering::Relaxed) {
+                std::thread::sleep(std::time::Duration::from_millis(100));
+            }
+            eprintln!("stopping cleanly (Ctrl-C again quits at once)");
+        })
+        .context("starting the stop watcher")?;
     Ok(flag)
 }
 

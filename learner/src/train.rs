@@ -183,7 +183,7 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &Tr
         None => ProgressBar::hidden(),
     };
     bar.set_length(total);
-    bar.set_position(p.step);
+    start_at(&bar, p.step);
     bar.set_style(ProgressStyle::with_template("{prefix}{elapsed_precise} [{bar:30}] {pos}/{len} steps ({per_sec}, eta {eta}) {msg}").expect("template").progress_chars("=> "));
     let noise = Normal::new(0.0, config.run.exploration_noise.max(1e-12)).expect("finite σ");
     let began = Instant::now();
@@ -301,7 +301,9 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &Tr
             (Err(_), true) => "the diverged networks were not saved (checkpoints/best, latest and resume are from before)".into(),
             (Err(s), false) => format!("saving what was learned failed too: {s:#}"),
         };
-        return Err(e.context(format!("training stopped at step {} (episode {}); {kept}", p.step, p.episode)));
+        let stopped = matches!(e.downcast_ref::<crate::LearnerError>(), Some(crate::LearnerError::Stopped));
+        let what = if stopped { "stopped on request" } else { "training stopped" };
+        return Err(e.context(format!("{what} at step {} (episode {}); {kept}", p.step, p.episode)));
     }
     bar.finish_and_clear();
     let (updates, transitions) = learner.finish()?;
@@ -318,6 +320,15 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &Tr
     }
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
     Ok(summary)
+}
+
+/// Puts `bar` at `step` with its rate and ETA counted from here: a resumed run's steps before
+/// were not taken by this process (counted, they made the rate look 5× what it is).
+fn start_at(bar: &ProgressBar, step: u64) {
+    bar.set_position(step);
+    // The estimator takes the position in only when it ticks; then its rate starts over.
+    bar.tick();
+    bar.reset_eta();
 }
 
 /// Training: random actions during the warm-up, then the policy plus Gaussian exploration noise.
@@ -376,5 +387,25 @@ impl Agent for Explorer<'_> {
 
     fn learn_mirrored(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool) -> Result<()> {
         self.learner.store(s, a, r, s2, done)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_resumed_bar_counts_its_rate_from_the_steps_of_this_process_only() {
+        let bar = ProgressBar::hidden();
+        bar.set_length(1_000_000);
+        start_at(&bar, 500_000);
+        // 1000 steps/s from here on: 50 steps every 50 ms.
+        for i in 1..=10 {
+            std::thread::sleep(std::time::Duration::from_millis(50));
+            bar.set_position(500_000 + 50 * i);
+            bar.tick();
+        }
+        let rate = bar.per_sec();
+        assert!((300.0..3000.0).contains(&rate), "{rate} steps/s, not ≈ 1000");
     }
 }

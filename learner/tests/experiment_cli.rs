@@ -95,14 +95,21 @@ fn the_scripted_walker_validates_a_course_without_a_policy() {
     let bad = Command::new(env!("CARGO_BIN_EXE_quaid")).args(["validate", "--walker", "--course", "line", "--period-s", "0"]).env("RUST_BACKTRACE", "0").output().unwrap();
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("period_s"), "{}", String::from_utf8_lossy(&bad.stderr));
     assert!(!out.join("x").exists());
+    // A validation already there is kept, unless it is to be replaced.
+    let again = Command::new(env!("CARGO_BIN_EXE_quaid")).args(["validate", "--walker", "--course", "line", "--out", out.to_str().unwrap()]).env("RUST_BACKTRACE", "0").output().unwrap();
+    assert!(!again.status.success() && String::from_utf8_lossy(&again.stderr).contains("--overwrite"), "{}", String::from_utf8_lossy(&again.stderr));
+    quaid(&["validate", "--walker", "--course", "line", "--overwrite", "--out", out.to_str().unwrap()]);
     std::fs::remove_dir_all(out).ok();
 }
 
 #[test]
 fn a_validation_run_is_rendered_and_without_an_adapter_everything_else_is_still_written() {
     let out = tmp("render");
-    let stdout = quaid(&["validate", "--walker", "--course", "line", "--render", "--out", out.to_str().unwrap()]).stdout;
-    assert!(String::from_utf8_lossy(&stdout).contains("robot.gif"), "{}", String::from_utf8_lossy(&stdout));
+    let rendered = Command::new(env!("CARGO_BIN_EXE_quaid")).args(["validate", "--walker", "--course", "line", "--render", "--out", out.to_str().unwrap()]).env_remove("XDG_RUNTIME_DIR").output().unwrap();
+    let (stdout, stderr) = (String::from_utf8_lossy(&rendered.stdout), String::from_utf8_lossy(&rendered.stderr));
+    assert!(rendered.status.success() && stdout.contains("robot.gif"), "{stdout}\n{stderr}");
+    // Headless (no session), nothing but what quaid says: no graphics stack's probing noise.
+    assert!(!stderr.contains("XDG_RUNTIME_DIR"), "{stderr}");
     for f in ["topdown.png", "robot.gif", "validation.json"] {
         non_empty(&out.join(f));
     }

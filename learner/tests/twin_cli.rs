@@ -402,3 +402,56 @@ fn a_run_killed_ten_times_and_resumed_each_time_ends_as_if_it_never_stopped() {
     assert_eq!((summary["steps"].as_u64(), summary["transitions"].as_u64()), (Some(20000), Some(15000)), "{summary}");
     std::fs::remove_dir_all(dir).ok();
 }
+
+#[test]
+fn ctrl_c_stops_a_trainer_waiting_for_a_silent_robot_within_a_second_and_says_how_to_go_on() {
+    let broker = Broker::start();
+    let dir = std::env::temp_dir().join(format!("quaid-silent-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    std::fs::create_dir_all(&dir).unwrap();
+    // The broker is up, no robot answers: the trainer rides out the outage (limit 300 s).
+    let config = dir.join("train.toml");
+    let link = format!("[link]\nkind = \"mqtt\"\nbroker = \"{}\"\nrobot = \"silent-0\"\nusername = \"trainer\"\npassword_env = \"QUAID_TEST_PW\"\n", broker.url());
+    std::fs::write(&config, link).unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_quaid"))
+        .args(["train", "--quiet", "--config"])
+        .arg(&config)
+        .arg("--out")
+        .arg(dir.join("run"))
+        .env("QUAID_TEST_PW", password("trainer"))
+        .env("RUST_BACKTRACE", "1")
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = read_in_background(child.stderr.take().unwrap());
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while stderr.lock().unwrap().matches("waiting for robot `silent-0`: no telemetry for").count() < 2 {
+        assert!(Instant::now() < deadline, "no progress lines while waiting:\n{}", stderr.lock().unwrap());
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    signal(&child, "INT");
+    let status = exit_within(&mut child, Duration::from_secs(2));
+    std::thread::sleep(Duration::from_millis(100));
+    let stderr = stderr.lock().unwrap().clone();
+    assert_eq!(status.code(), Some(130), "{stderr}");
+    // A stop, not a failure: where it stopped and how to go on, no "Error:" and no backtrace.
+    assert!(stderr.contains("stopped on request at step 0") && stderr.contains("--resume"), "{stderr}");
+    assert!(!stderr.contains("Error") && !stderr.contains("backtrace"), "{stderr}");
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("run/summary.json")).unwrap()).unwrap();
+    assert!(summary["error"].as_str().unwrap().contains("stopped on request"), "{summary}");
+    assert!(dir.join("run/checkpoints/resume/trainer.bin").is_file());
+    std::fs::remove_dir_all(dir).ok();
+}
+
+/// Everything `from` writes, gathered on a thread as it comes.
+fn read_in_background(mut from: impl Read + Send + 'static) -> std::sync::Arc<std::sync::Mutex<String>> {
+    let text = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+    let sink = text.clone();
+    std::thread::spawn(move || {
+        let mut buf = [0u8; 4096];
+        while let Ok(n @ 1..) = from.read(&mut buf) {
+            sink.lock().unwrap().push_str(&String::from_utf8_lossy(&buf[..n]));
+        }
+    });
+    text
+}

@@ -8,6 +8,8 @@
 //! platform until someone (or the twin) has to intervene; an intervention ends the episode.
 
 use std::f64::consts::PI;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Result, bail, ensure};
@@ -29,6 +31,9 @@ pub use reward::{ROBOT_METRICS, RewardTerms};
 use crate::LearnerError;
 use crate::config::{ActionConfig, ActionMode, AfterExit, ObservationConfig, RewardWeights, TrainConfig};
 use crate::heading::HeadingReset;
+
+/// How often a wait for a silent robot says so.
+const WAIT_REPORT_EVERY: Duration = Duration::from_secs(5);
 
 /// How an episode aggregates a per-step metric.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -148,6 +153,10 @@ pub struct RobotEnv {
     mirror: Mirror,
     /// How long an outage is ridden out (`link.outage_limit_s`).
     outage_limit: Duration,
+    /// Who is waited for in an outage (`link.robot`), for the progress lines.
+    robot_name: String,
+    /// Set to stop (Ctrl-C): an outage being ridden out ends with [`LearnerError::Stopped`].
+    stop: Option<Arc<AtomicBool>>,
     clock: Instant,
 }
 
@@ -256,8 +265,16 @@ impl RobotEnv {
             hindsight: None,
             mirror: Mirror::new(robot, &config.observation, config.action.mode, config.action.range),
             outage_limit: config.link.outage_limit(),
+            robot_name: if config.link.robot.is_empty() { "the robot".into() } else { format!("robot `{}`", config.link.robot) },
+            stop: None,
             clock: Instant::now(),
         })
+    }
+
+    /// Stops riding out an outage once `flag` is set (the flag Ctrl-C sets): the wait ends with
+    /// [`LearnerError::Stopped`] within a telemetry timeout.
+    pub fn stop_on(&mut self, flag: Arc<AtomicBool>) {
+        self.stop = Some(flag);
     }
 
 
@@ -282,13 +299,28 @@ impl RobotEnv {
     /// outage was ridden out.
     fn exchange_through_outages(&mut self) -> Result<(Inbound, bool)> {
         let is_outage = |e: &anyhow::Error| matches!(e.downcast_ref::<LearnerError>(), Some(LearnerError::Link(LinkError::Down(_) | LinkError::Timeout(_))));
+        let silent_since = Instant::now();
         let first = match self.exchange() {
             Ok(inbound) => return Ok((inbound, false)),
             Err(e) if self.outage_limit.is_zero() || !is_outage(&e) => return Err(e),
             Err(e) => e,
         };
         let began = Instant::now();
+        let mut reported: Option<Instant> = None;
         loop {
+            if self.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed)) {
+                return Err(LearnerError::Stopped.into());
+            }
+            // Say at once, then every few seconds, what is waited for and for how long it will be.
+            if reported.is_none_or(|r| r.elapsed() >= WAIT_REPORT_EVERY) {
+                reported = Some(Instant::now());
+                eprintln!(
+                    "waiting for {}: no telemetry for {:.0} s (outage limit {:.0} s; Ctrl-C stops and saves)",
+                    self.robot_name,
+                    silent_since.elapsed().as_secs_f64(),
+                    self.outage_limit.as_secs_f64()
+                );
+            }
             let attempt = Instant::now();
             match self.exchange() {
                 Ok(mut inbound) => {
