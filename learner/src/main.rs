@@ -235,7 +235,8 @@ enum Gait {
     Stand,
     /// The configuration's [gait] section (a trot by default): the reference gait, open loop.
     Trot,
-    /// The same gait as a crawl: one leg at a time, duty 0.75.
+    /// The same gait as a crawl: one leg at a time, duty 0.75, at 1 Hz (at the trot's 1.5 Hz its
+    /// quarter-cycle swing would ask 9.1 rad/s of servos rated 7.5).
     Crawl,
 }
 
@@ -513,11 +514,16 @@ fn train(args: TrainArgs) -> Result<()> {
             (config, out)
         }
     };
-    // The run saves the twin's resolved settings, not just the file's overrides.
+    // The run saves the twin's resolved settings, not just the file's overrides, and the gait's
+    // lengths as used (those derived from the legs too).
     let twin = twin_config(&config)?;
     config.twin = toml::Table::try_from(&twin).context("re-encoding the twin configuration")?;
+    let robot = robot_config(&config)?;
+    if config.action.mode == quaid_learner::config::ActionMode::Gait {
+        config.gait = config.gait.for_robot(&robot)?;
+    }
     let link = open_link(&config, twin).context("opening the link to the robot")?;
-    let mut env = RobotEnv::new(link, &config, &robot_config(&config)?, config.link.telemetry_timeout())?;
+    let mut env = RobotEnv::new(link, &config, &robot, config.link.telemetry_timeout())?;
     let on = match config.link.kind {
         LinkKind::InProcess => "the in-process twin".to_string(),
         LinkKind::Mqtt => format!("robot `{}` via {}", config.link.robot, config.link.broker),
@@ -624,6 +630,7 @@ fn sim(args: SimArgs) -> Result<()> {
     if let Gait::Crawl = args.gait {
         config.gait.pattern = quaid_robot::GaitPattern::Crawl;
         config.gait.duty = 0.75;
+        config.gait.frequency_hz = 1.0;
     }
     let gait = config.gait.clone();
     let mut twin = Twin::from_config(config).context("building the twin")?;
@@ -631,6 +638,13 @@ fn sim(args: SimArgs) -> Result<()> {
         Gait::Stand => Script::Stand,
         Gait::Trot | Gait::Crawl => Script::walk(&gait, &twin.robot().config)?,
     };
+    if let (Script::Walk(w), false) = (&script, args.json) {
+        let (p, mm) = (&w.gait.params, |v: Option<f64>| v.unwrap_or(0.0) * 1000.0);
+        println!(
+            "gait             {:?} at {} Hz: stride {:.0} mm, lift {:.0} mm, hip {:.0} mm above the foot; the servos' fastest turn {:.2} rad/s (rated {:.2})",
+            p.pattern, p.frequency_hz, mm(p.stride_m), mm(p.lift_m), mm(p.height_m), w.gait.peak_joint_speed(), twin.robot().config.servo.rated_speed_rad_s()
+        );
+    }
     let mut rows = String::from("t_s,x_m,y_m,z_m,yaw_rad,tilt_rad\n");
     let summary = run_script(&mut twin, &script, args.duration, |t| {
         let [x, y, z] = t.position_m;

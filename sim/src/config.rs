@@ -180,10 +180,15 @@ pub struct DomainRandConfig {
 pub struct GaitConfig {
     pub pattern: quaid_robot::GaitPattern,
     pub frequency_hz: f64,
-    pub stride_m: f64,
-    pub lift_m: f64,
+    /// Absent: from the robot's legs and servo (`quaid_robot::GaitParams::for_robot`), as are
+    /// `lift_m` and `height_m`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stride_m: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lift_m: Option<f64>,
     pub duty: f64,
-    pub height_m: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub height_m: Option<f64>,
     /// Stride difference between the sides: left × (1 − turn), right × (1 + turn); > 0 turns left.
     pub turn: f64,
     pub ramp_s: f32,

@@ -58,7 +58,7 @@ const DROP_CLEARANCE_M: f32 = 0.001;
 impl RobotModel {
     /// Parses `urdf_text` and checks it against `config`; `origin` names the URDF in errors and
     /// `mesh_dir` is where mesh files would be looked up.
-    pub fn new(config: RobotConfig, urdf_text: &str, origin: &str, mesh_dir: &Path) -> Result<Self, SimError> {
+    pub fn new(mut config: RobotConfig, urdf_text: &str, origin: &str, mesh_dir: &Path) -> Result<Self, SimError> {
         let (_, urdf) = UrdfRobot::from_str(urdf_text, UrdfLoaderOptions::default(), mesh_dir)
             .map_err(|e| SimError::Urdf { origin: origin.to_string(), message: format!("{e:#}") })?;
         let mismatch = |message: String| SimError::Mismatch { origin: origin.to_string(), message };
@@ -90,6 +90,11 @@ impl RobotModel {
             }
         }
         check_leg_order(&config, &urdf).map_err(mismatch)?;
+        // Left out of the configuration, the legs are the URDF's (its first leg's; every leg
+        // must then agree with it).
+        if config.legs.is_none() {
+            config.legs = Some(measure_leg(&urdf, &config.joints[1].name).map_err(mismatch)?);
+        }
         if let Some(legs) = &config.legs {
             check_leg_lengths(&config, &urdf, legs).map_err(mismatch)?;
             check_stance(&config, legs).map_err(mismatch)?;
@@ -354,9 +359,6 @@ fn lowest_point(w: &PhysicsWorld) -> f32 {
     lowest
 }
 
-/// The configuration's `[legs]` (what the gait's inverse kinematics assumes) against the URDF:
-/// the thigh is the knee joint's offset from the hip, the shank the offset of the shank link's
-/// lowest collision shape (the foot) from the knee.
 /// Servos come in (hip, knee) pairs per leg: a hip's joint hangs from the body, its knee from
 /// the hip's child. A swapped pair would drive the wrong joints (and the robot would fall).
 fn check_leg_order(config: &RobotConfig, urdf: &urdf_rs::Robot) -> Result<(), String> {
@@ -395,20 +397,78 @@ fn check_stance(config: &RobotConfig, legs: &quaid_robot::LegGeometry) -> Result
     Ok(())
 }
 
+/// The configuration's `[legs]` (what the gait's inverse kinematics assumes) against every leg
+/// of the URDF, within 2 mm.
 fn check_leg_lengths(config: &RobotConfig, urdf: &urdf_rs::Robot, legs: &quaid_robot::LegGeometry) -> Result<(), String> {
     const TOLERANCE_M: f64 = 0.002;
     for knee in config.joints.iter().skip(1).step_by(2) {
-        let joint = urdf.joints.iter().find(|j| j.name == knee.name).ok_or_else(|| format!("knee `{}` is not in the URDF", knee.name))?;
-        let [x, y, z] = joint.origin.xyz.0;
-        let thigh = x.hypot(y).hypot(z);
-        let shank_link = urdf.links.iter().find(|l| l.name == joint.child.link).ok_or_else(|| format!("link `{}` is not in the URDF", joint.child.link))?;
-        let foot = shank_link.collision.iter().map(|c| c.origin.xyz.0).min_by(|a, b| a[2].total_cmp(&b[2]));
-        let shank = foot.map(|[x, y, z]| x.hypot(y).hypot(z)).ok_or_else(|| format!("link `{}` has no collision shape (no foot)", shank_link.name))?;
-        for (what, urdf_m, config_m) in [("thigh", thigh, legs.thigh_m), ("shank", shank, legs.shank_m)] {
+        let measured = measure_leg(urdf, &knee.name)?;
+        for (what, urdf_m, config_m) in [("thigh", measured.thigh_m, legs.thigh_m), ("shank", measured.shank_m, legs.shank_m)] {
             if (urdf_m - config_m).abs() > TOLERANCE_M {
-                return Err(format!("legs.{what}_m = {config_m} m, but the URDF's {what} at `{}` is {urdf_m:.4} m", knee.name));
+                return Err(format!(
+                    "legs.{what}_m = {config_m} m, but the URDF's {what} at `{}` is {urdf_m:.4} m ({}; leave [legs] out to take the URDF's)",
+                    knee.name,
+                    if what == "thigh" { "the knee joint's offset from the hip" } else { "knee axis to the foot: the centre of the shank's lowest rounded end, a sphere or capsule, or the lowest point of a flat one" }
+                ));
             }
         }
     }
     Ok(())
+}
+
+/// The leg of `knee` in the URDF: the thigh is the knee joint's offset from the hip axis, the
+/// shank the knee axis's distance to the foot ([`foot_centre`]).
+fn measure_leg(urdf: &urdf_rs::Robot, knee: &str) -> Result<quaid_robot::LegGeometry, String> {
+    let joint = urdf.joints.iter().find(|j| j.name == knee).ok_or_else(|| format!("knee `{knee}` is not in the URDF"))?;
+    let [x, y, z] = joint.origin.xyz.0;
+    let shank = urdf.links.iter().find(|l| l.name == joint.child.link).ok_or_else(|| format!("link `{}` is not in the URDF", joint.child.link))?;
+    let [fx, fy, fz] = foot_centre(shank)?;
+    Ok(quaid_robot::LegGeometry { thigh_m: x.hypot(y).hypot(z), shank_m: fx.hypot(fy).hypot(fz) })
+}
+
+/// Where a shank's foot is, in the shank's frame with the leg straight down: of its collision
+/// shapes, the one reaching lowest; its foot is the centre of its rounded end (a sphere's centre,
+/// a capsule's lower end: the gait plans that point, which keeps its height above the ground
+/// whatever the shank's angle), or the lowest point of a flat end (a cylinder's rim, a box's
+/// corner). Meshes are not measured.
+fn foot_centre(shank: &urdf_rs::Link) -> Result<[f64; 3], String> {
+    use rapier3d::na::{Rotation3, Vector3};
+    let mut best: Option<(f64, Vector3<f64>)> = None;
+    for c in &shank.collision {
+        let [x, y, z] = c.origin.xyz.0;
+        let [r, p, w] = c.origin.rpy.0;
+        let (centre, rotation) = (Vector3::new(x, y, z), Rotation3::from_euler_angles(r, p, w));
+        let lower_end = |half: f64| {
+            let axis = rotation * Vector3::z() * half;
+            if axis.z > 0.0 { centre - axis } else { centre + axis }
+        };
+        let (lowest, foot) = match &c.geometry {
+            urdf_rs::Geometry::Sphere { radius } => (centre.z - radius, centre),
+            urdf_rs::Geometry::Capsule { radius, length } => {
+                let end = lower_end(length / 2.0);
+                (end.z - radius, end)
+            }
+            urdf_rs::Geometry::Cylinder { radius, length } => {
+                let (end, axis) = (lower_end(length / 2.0), rotation * Vector3::z());
+                // The rim's lowest point: down along the end face.
+                let down = -Vector3::z() + axis * axis.z;
+                let rim = if down.norm() > 1e-9 { end + down.normalize() * *radius } else { end };
+                (rim.z, rim)
+            }
+            urdf_rs::Geometry::Box { size } => {
+                let [sx, sy, sz] = size.0;
+                let corners = (0..8).map(|i| centre + rotation * Vector3::new(sx / 2.0 * if i & 1 == 0 { 1.0 } else { -1.0 }, sy / 2.0 * if i & 2 == 0 { 1.0 } else { -1.0 }, sz / 2.0 * if i & 4 == 0 { 1.0 } else { -1.0 }));
+                let corner = corners.min_by(|a, b| a.z.total_cmp(&b.z)).expect("eight corners");
+                (corner.z, corner)
+            }
+            urdf_rs::Geometry::Mesh { filename, .. } => {
+                return Err(format!("the shank `{}` collides as a mesh ({filename}), whose foot is not measured: give the robot configuration's [legs] thigh_m, shank_m", shank.name));
+            }
+        };
+        if best.is_none_or(|(b, _)| lowest < b) {
+            best = Some((lowest, foot));
+        }
+    }
+    let (_, foot) = best.ok_or_else(|| format!("link `{}` has no collision shape (no foot)", shank.name))?;
+    Ok([foot.x, foot.y, foot.z])
 }

@@ -281,10 +281,10 @@ fn leaving_the_platform_triggers_exactly_one_intervention() {
 #[test]
 fn the_reference_gait_walks_forward_and_steers() {
     // The inverse-kinematics trot and crawl, open loop, 8 s from the platform's centre (trot
-    // 1.05-1.19 m, crawl 0.31-0.34 m over seeds 0-2; README "The twin")...
-    for (pattern, duty, min_forward) in [("trot", 0.5, 0.9), ("crawl", 0.75, 0.25)] {
+    // 1.15-1.31 m, crawl at 1 Hz 0.21-0.22 m over seeds 0-2; README "The twin")...
+    for (pattern, duty, hz, min_forward) in [("trot", 0.5, 1.5, 0.9), ("crawl", 0.75, 1.0, 0.15)] {
         for seed in 0..2 {
-            let cfg = format!("seed = {seed}\n[gait]\npattern = \"{pattern}\"\nduty = {duty}");
+            let cfg = format!("seed = {seed}\n[gait]\npattern = \"{pattern}\"\nduty = {duty}\nfrequency_hz = {hz}");
             let mut twin = Twin::from_config(twin_config(&cfg)).unwrap();
             let gait = twin.config().gait.clone();
             let script = Script::walk(&gait, &twin.robot().config).unwrap();
@@ -501,6 +501,58 @@ fn another_quadruped_loads_from_files_without_code_changes() {
     let nominal = twin.nominal_height_m();
     run_script(&mut twin, &Script::Stand, 5.0, |_| {});
     assert!((twin.truth().position_m[2] - nominal).abs() < 0.015);
+    std::fs::remove_dir_all(dir).ok();
+}
+
+/// A differently built quadruped: a third longer legs whose shanks are bare cylinders (no foot
+/// sphere), and no `[legs]` in its configuration. Its legs are measured from the URDF to the
+/// cylinders' ends, the reference gait's lengths follow from them, and it walks untuned.
+#[test]
+fn a_robot_with_other_legs_walks_on_the_gait_derived_from_them() {
+    let dir = std::env::temp_dir().join(format!("quaid-long-legs-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let urdf = DEFAULT_URDF
+        .replace(r#"<parent link="fl_thigh"/><child link="fl_shank"/><origin xyz="0 0 -0.075"/>"#, r#"<parent link="fl_thigh"/><child link="fl_shank"/><origin xyz="0 0 -0.10"/>"#)
+        .replace(r#"<parent link="fr_thigh"/><child link="fr_shank"/><origin xyz="0 0 -0.075"/>"#, r#"<parent link="fr_thigh"/><child link="fr_shank"/><origin xyz="0 0 -0.10"/>"#)
+        .replace(r#"<parent link="rl_thigh"/><child link="rl_shank"/><origin xyz="0 0 -0.075"/>"#, r#"<parent link="rl_thigh"/><child link="rl_shank"/><origin xyz="0 0 -0.10"/>"#)
+        .replace(r#"<parent link="rr_thigh"/><child link="rr_shank"/><origin xyz="0 0 -0.075"/>"#, r#"<parent link="rr_thigh"/><child link="rr_shank"/><origin xyz="0 0 -0.10"/>"#)
+        .replace(r#"<origin xyz="0 0 -0.0375"/><geometry><capsule radius="0.012" length="0.051"/>"#, r#"<origin xyz="0 0 -0.05"/><geometry><capsule radius="0.012" length="0.076"/>"#)
+        .replace(
+            "<collision><origin xyz=\"0 0 -0.0405\"/><geometry><capsule radius=\"0.008\" length=\"0.065\"/></geometry></collision>\n    <collision><origin xyz=\"0 0 -0.085\"/><geometry><sphere radius=\"0.012\"/></geometry></collision>",
+            r#"<collision><origin xyz="0 0 -0.065"/><geometry><cylinder radius="0.008" length="0.13"/></geometry></collision>"#,
+        );
+    assert_eq!(urdf.matches("<cylinder").count(), 4, "the test's URDF edit missed");
+    std::fs::write(dir.join("long.urdf"), urdf).unwrap();
+    let mut config = DEFAULT_ROBOT_CONFIG.replace("urdf/quaid.urdf", "long.urdf");
+    config.replace_range(config.find("[legs]").unwrap()..config.find("[servo]").unwrap(), "");
+    std::fs::write(dir.join("long.toml"), &config).unwrap();
+    let model = RobotModel::load(&dir.join("long.toml")).unwrap();
+    let legs = model.config.legs.unwrap();
+    assert!((legs.thigh_m - 0.10).abs() < 1e-9 && (legs.shank_m - 0.13).abs() < 1e-9, "{legs:?}");
+    // Legs given wrongly are refused, saying how they are measured.
+    std::fs::write(dir.join("wrong.toml"), config.replace("[servo]", "[legs]\nthigh_m = 0.10\nshank_m = 0.065\n\n[servo]")).unwrap();
+    let err = RobotModel::load(&dir.join("wrong.toml")).unwrap_err().to_string();
+    assert!(err.contains("legs.shank_m = 0.065") && err.contains("0.1300") && err.contains("leave [legs] out"), "{err}");
+
+    // Measured (seeds 0-2, from the centre): the derived trot (stride 0.134 m, lift 0.043 m,
+    // hips 0.144 m up) 0.68-0.83 m in 8 s at 34-39° of tilt, the 1 Hz crawl (0.098 m) 0.67-0.74 m
+    // in 20 s at 33-34°; no intervention. Its knees carry 1.4× the shipped robot's lever on the
+    // same servos: over 20 s its trot sags and falls (README, "The twin").
+    for (pattern, duty, hz, seconds, min_forward) in [("trot", 0.5, 1.5, 8.0, 0.5), ("crawl", 0.75, 1.0, 20.0, 0.5)] {
+        for seed in 0..3 {
+            let text = format!("seed = {seed}\n[robot]\nconfig = \"long.toml\"\n[gait]\npattern = \"{pattern}\"\nduty = {duty}\nfrequency_hz = {hz}\n");
+            let mut twin = Twin::from_config(quaid_sim::TwinConfig::from_toml_str(&text, "<test>", dir.clone()).unwrap()).unwrap();
+            let script = Script::walk(&twin.config().gait.clone(), &twin.robot().config).unwrap();
+            let Script::Walk(walker) = &script else { unreachable!() };
+            let p = walker.gait.params.clone();
+            let walked = run_script(&mut twin, &script, seconds, |_| {});
+            eprintln!("{pattern} seed {seed}: stride {:?}: {:.3} m forward in {seconds} s, tilt {:.1}°, {} interventions", p.stride_m, walked.forward_m, walked.max_tilt_deg, walked.interventions);
+            assert_eq!((p.lift_m, p.height_m), (Some(0.043), Some(0.144)), "{pattern}");
+            assert_eq!(walked.interventions, 0, "{pattern} seed {seed}");
+            assert!(walked.forward_m > min_forward, "{pattern} seed {seed}: {} m", walked.forward_m);
+            assert!(walked.max_tilt_deg < 45.0, "{pattern} seed {seed}: tilted {}°", walked.max_tilt_deg);
+        }
+    }
     std::fs::remove_dir_all(dir).ok();
 }
 

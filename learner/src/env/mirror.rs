@@ -125,7 +125,7 @@ mod tests {
         // Direct mode at full range: the action map is the servo map itself.
         let m = Mirror::new(&robot, &config.observation, ActionMode::Direct, 1.0);
         for pattern in [GaitPattern::Trot, GaitPattern::Crawl] {
-            let gait = Gait::new(GaitParams { pattern, frequency_hz: 1.5, stride_m: 0.1, lift_m: 0.03, duty: 0.5, height_m: 0.0 }, &robot).unwrap();
+            let gait = Gait::new(GaitParams { pattern, frequency_hz: 1.5, stride_m: Some(0.1), lift_m: Some(0.03), duty: 0.5, height_m: Some(0.0) }, &robot).unwrap();
             for k in 0..20 {
                 let phase = k as f64 / 20.0;
                 let (left, right) = (0.4 + 0.05 * k as f64, 1.3 - 0.04 * k as f64);
