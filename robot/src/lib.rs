@@ -22,7 +22,7 @@ pub use error::RobotError;
 pub use gait::{Gait, GaitParams, GaitPattern, LegGeometry};
 pub use link::{BodyMesh, Inbound, Link, LinkError};
 pub use msg::{
-    CommandCounts, EStop, ImuReading, Intervention, InterventionKind, LEG_NAMES, MocapPose, NUM_SERVOS, RangeReading,
+    CommandCounts, EStop, EpochCommand, ImuReading, Intervention, InterventionKind, LEG_NAMES, MocapPose, NUM_SERVOS, RangeReading,
     RejectCounts, RobotState, SCHEMA_VERSION, ServoCommand, Status, Telemetry, WatchdogState,
 };
 

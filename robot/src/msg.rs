@@ -12,7 +12,7 @@ pub const NUM_SERVOS: usize = 8;
 /// Within a leg the hip servo comes first, then the knee: index = 2 * leg + {0: hip, 1: knee}.
 pub const LEG_NAMES: [&str; 4] = ["fl", "fr", "rl", "rr"];
 /// Version of the message schema; bumped on any incompatible change.
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;
 
 /// Servo targets for all eight servos, in the normalized range [-1, 1].
 ///
@@ -26,6 +26,17 @@ pub struct ServoCommand {
     /// Normalized targets, one per servo in `LEG_NAMES` order (hip, knee per leg).
     #[serde(deserialize_with = "per_servo")]
     pub targets: [f32; NUM_SERVOS],
+}
+
+/// A servo command as it travels on `cmd`: with the trainer's `epoch`, the nonce of its command
+/// stream, so that the robot applies nothing from an earlier stream (PROTOCOL.md, "Streams").
+/// The epoch is the link's business: the trainer and the twin see only the [`ServoCommand`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpochCommand {
+    /// Drawn at random by the trainer's link when it connects, 1..=2^53 − 1.
+    pub epoch: u64,
+    #[serde(flatten)]
+    pub command: ServoCommand,
 }
 
 /// What the robot reports about itself once per telemetry period.
@@ -119,6 +130,10 @@ impl Intervention {
 /// Operator's emergency stop, retained on the `estop` topic.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct EStop {
+    /// The sender's command stream (`EpochCommand::epoch`). A release needs it; an engage may go
+    /// without (an operator's hand-typed one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub epoch: Option<u64>,
     pub seq: u64,
     pub t_us: u64,
     /// While true the robot applies no command and goes limp (or holds, as configured).
@@ -171,6 +186,11 @@ pub struct CommandCounts {
     pub stale: u64,
     /// `seq` not above the last applied one (duplicated or reordered): dropped.
     pub out_of_order: u64,
+    /// Of another epoch than the bound one (an earlier trainer's stream, a replay): dropped.
+    pub wrong_epoch: u64,
+    /// E-stop releases refused: no or an earlier epoch, or a `seq` not above every e-stop `seq`
+    /// seen in its epoch.
+    pub releases_refused: u64,
     /// Arrived while the e-stop was engaged: refused.
     pub estopped: u64,
     /// Times the watchdog tripped.

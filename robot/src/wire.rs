@@ -4,7 +4,7 @@
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-use crate::{EStop, Intervention, MocapPose, RejectCounts, SCHEMA_VERSION, ServoCommand, Status, Telemetry};
+use crate::{EStop, EpochCommand, Intervention, MocapPose, RejectCounts, RobotState, SCHEMA_VERSION, ServoCommand, Status, Telemetry};
 
 /// Largest payload any quaid message may have, bytes (the ESP32 firmware's receive buffer).
 pub const MAX_PAYLOAD_BYTES: usize = 1024;
@@ -59,12 +59,25 @@ struct Out<'a, T> {
     msg: &'a T,
 }
 
-/// The fields every message has, read before its own type.
+/// The fields every message has (and `epoch`, which commands and e-stops have), read before its
+/// own type.
 #[derive(Deserialize)]
 struct Header {
     v: Option<serde_json::Value>,
     seq: Option<serde_json::Value>,
     t_us: Option<serde_json::Value>,
+    epoch: Option<serde_json::Value>,
+}
+
+/// The robot's last will on `status` (PROTOCOL.md, "Status"): `{"v":2,"seq":0,"t_us":0,"state":"offline"}`.
+pub fn last_will() -> Vec<u8> {
+    #[derive(Serialize)]
+    struct Will {
+        seq: u64,
+        t_us: u64,
+        state: RobotState,
+    }
+    serde_json::to_vec(&Out { v: SCHEMA_VERSION, msg: &Will { seq: 0, t_us: 0, state: RobotState::Offline } }).expect("the will serializes")
 }
 
 /// Whether the payload's first key is `"v"` (whitespace allowed around the tokens).
@@ -88,9 +101,11 @@ pub trait WireMessage: Serialize + DeserializeOwned {
         if payload.len() > MAX_PAYLOAD_BYTES {
             return Err(reject(RejectKind::TooLarge, format!("{} bytes, limit {MAX_PAYLOAD_BYTES}", payload.len())));
         }
-        // serde_json skips an unknown field's string without checking its UTF-8: check it all.
+        // serde_json skips an unknown field's string without checking its UTF-8 or its escapes (a
+        // lone surrogate `\ud800` is no character): check the bytes, then parse every string.
         std::str::from_utf8(payload).map_err(|e| reject(RejectKind::Malformed, format!("not UTF-8: {e}")))?;
-        let header: Header = serde_json::from_slice(payload).map_err(|e| reject(RejectKind::Malformed, e.to_string()))?;
+        let all: serde_json::Value = serde_json::from_slice(payload).map_err(|e| reject(RejectKind::Malformed, e.to_string()))?;
+        let header = Header::deserialize(all).map_err(|e| reject(RejectKind::Malformed, e.to_string()))?;
         match header.v {
             Some(serde_json::Value::Number(n)) if n.as_u64() == Some(u64::from(SCHEMA_VERSION)) => {}
             other => {
@@ -100,7 +115,7 @@ pub trait WireMessage: Serialize + DeserializeOwned {
         if !version_first(payload) {
             return Err(reject(RejectKind::Malformed, "`v` must be the first field"));
         }
-        for (name, value) in [("seq", &header.seq), ("t_us", &header.t_us)] {
+        for (name, value) in [("seq", &header.seq), ("t_us", &header.t_us), ("epoch", &header.epoch)] {
             if let Some(serde_json::Value::Number(n)) = value
                 && n.as_u64().is_some_and(|n| n > MAX_COUNTER)
             {
@@ -129,13 +144,27 @@ fn all_finite(name: &str, xs: &[f32]) -> Result<(), Rejected> {
     }
 }
 
-impl WireMessage for ServoCommand {
-    fn check(&self) -> Result<(), Rejected> {
+impl ServoCommand {
+    /// The robot's checks of the targets (finite, in [-1, 1]); on the wire a command is an
+    /// [`EpochCommand`].
+    pub fn check(&self) -> Result<(), Rejected> {
         all_finite("targets", &self.targets)?;
         if let Some(i) = self.targets.iter().position(|u| u.abs() > 1.0) {
             return Err(reject(RejectKind::OutOfRange, format!("targets[{i}] = {} is outside [-1, 1]", self.targets[i])));
         }
         Ok(())
+    }
+}
+
+/// An epoch is 1..=2^53 − 1 (the upper bound is checked with the counters).
+fn check_epoch(epoch: u64) -> Result<(), Rejected> {
+    if epoch == 0 { Err(reject(RejectKind::OutOfRange, "epoch 0: an epoch is 1..=2^53 - 1")) } else { Ok(()) }
+}
+
+impl WireMessage for EpochCommand {
+    fn check(&self) -> Result<(), Rejected> {
+        check_epoch(self.epoch)?;
+        self.command.check()
     }
 }
 
@@ -175,7 +204,7 @@ impl WireMessage for Intervention {
 
 impl WireMessage for EStop {
     fn check(&self) -> Result<(), Rejected> {
-        Ok(())
+        self.epoch.map_or(Ok(()), check_epoch)
     }
 }
 
@@ -189,47 +218,86 @@ impl WireMessage for Status {
 mod tests {
     use super::*;
 
-    fn command() -> ServoCommand {
-        ServoCommand { seq: 42, t_us: 1_000_000, targets: [0.0, 0.5, -0.5, 1.0, -1.0, 0.25, 0.0, 0.1] }
+    fn command() -> EpochCommand {
+        EpochCommand { epoch: 7, command: ServoCommand { seq: 42, t_us: 1_000_000, targets: [0.0, 0.5, -0.5, 1.0, -1.0, 0.25, 0.0, 0.1] } }
     }
 
     #[test]
     fn round_trips_and_fits_an_esp32_buffer() {
         let bytes = command().encode();
         assert!(bytes.len() < 200, "{} bytes", bytes.len());
-        assert!(bytes.starts_with(br#"{"v":1,"#));
-        assert_eq!(ServoCommand::decode(&bytes).unwrap(), command());
+        assert!(bytes.starts_with(br#"{"v":2,"epoch":7,"seq":42,"#), "{}", String::from_utf8_lossy(&bytes));
+        assert_eq!(EpochCommand::decode(&bytes).unwrap(), command());
     }
 
     #[test]
     fn each_bad_payload_is_refused_with_its_kind() {
-        let cases: [(&[u8], RejectKind); 16] = [
+        let cases: [(&[u8], RejectKind); 20] = [
             (b"{not json", RejectKind::Malformed),
             (b"", RejectKind::Malformed),
             (b"\x00\xff\x13\x37 binary", RejectKind::Malformed),
             // Invalid UTF-8 inside a field nobody reads.
-            (b"{\"v\":1,\"seq\":1,\"t_us\":0,\"targets\":[0,0,0,0,0,0,0,0],\"x\":\"\xc3\x28\"}", RejectKind::Malformed),
-            (br#"{"seq":1,"v":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::Malformed),
-            (br#"{"v":1,"seq":18446744073709551615,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::OutOfRange),
-            (br#"{"v":1,"seq":9007199254740992,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::OutOfRange),
-            (br#"{"v":1,"seq":1,"t_us":18446744073709551615,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::OutOfRange),
-            (br#"{"v":2,"seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::WrongVersion),
-            (br#"{"seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::WrongVersion),
-            (br#"{"v":"1","seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::WrongVersion),
-            (br#"{"v":1,"seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0]}"#, RejectKind::WrongLength),
-            (br#"{"v":1,"seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0,0]}"#, RejectKind::WrongLength),
-            (br#"{"v":1,"seq":1,"t_us":0,"targets":[0,0,0,NaN,0,0,0,0]}"#, RejectKind::Malformed),
-            (br#"{"v":1,"seq":1,"t_us":0,"targets":[0,0,0,1e39,0,0,0,0]}"#, RejectKind::NonFinite),
-            (br#"{"v":1,"seq":1,"t_us":0,"targets":[0,0,0,1.5,0,0,0,0]}"#, RejectKind::OutOfRange),
+            (b"{\"v\":2,\"epoch\":1,\"seq\":1,\"t_us\":0,\"targets\":[0,0,0,0,0,0,0,0],\"x\":\"\xc3\x28\"}", RejectKind::Malformed),
+            (br#"{"seq":1,"v":2,"epoch":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::Malformed),
+            (br#"{"v":2,"epoch":1,"seq":18446744073709551615,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::OutOfRange),
+            (br#"{"v":2,"epoch":1,"seq":9007199254740992,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::OutOfRange),
+            (br#"{"v":2,"epoch":1,"seq":1,"t_us":18446744073709551615,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::OutOfRange),
+            (br#"{"v":1,"epoch":1,"seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::WrongVersion),
+            (br#"{"epoch":1,"seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::WrongVersion),
+            (br#"{"v":"2","seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::WrongVersion),
+            (br#"{"v":2,"epoch":1,"seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0]}"#, RejectKind::WrongLength),
+            (br#"{"v":2,"epoch":1,"seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0,0]}"#, RejectKind::WrongLength),
+            (br#"{"v":2,"epoch":1,"seq":1,"t_us":0,"targets":[0,0,0,NaN,0,0,0,0]}"#, RejectKind::Malformed),
+            (br#"{"v":2,"epoch":1,"seq":1,"t_us":0,"targets":[0,0,0,1e39,0,0,0,0]}"#, RejectKind::NonFinite),
+            (br#"{"v":2,"epoch":1,"seq":1,"t_us":0,"targets":[0,0,0,1.5,0,0,0,0]}"#, RejectKind::OutOfRange),
+            // The epoch: required, 1..=2^53 - 1.
+            (br#"{"v":2,"seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::Malformed),
+            (br#"{"v":2,"epoch":0,"seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::OutOfRange),
+            (br#"{"v":2,"epoch":9007199254740992,"seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::OutOfRange),
+            (br#"{"v":2,"epoch":"1","seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#, RejectKind::Malformed),
         ];
         for (payload, kind) in cases {
-            let err = ServoCommand::decode(payload).unwrap_err();
+            let err = EpochCommand::decode(payload).unwrap_err();
             assert_eq!(err.kind, kind, "{}: {err}", String::from_utf8_lossy(payload));
         }
         let big = vec![b' '; MAX_PAYLOAD_BYTES + 1];
-        assert_eq!(ServoCommand::decode(&big).unwrap_err().kind, RejectKind::TooLarge);
+        assert_eq!(EpochCommand::decode(&big).unwrap_err().kind, RejectKind::TooLarge);
         // The largest counter is fine, and so is whitespace before `v`.
-        assert!(ServoCommand::decode(br#" { "v" : 1,"seq":9007199254740991,"t_us":9007199254740991,"targets":[0,0,0,0,0,0,0,0]}"#).is_ok());
+        assert!(EpochCommand::decode(br#" { "v" : 2,"epoch":9007199254740991,"seq":9007199254740991,"t_us":9007199254740991,"targets":[0,0,0,0,0,0,0,0]}"#).is_ok());
+    }
+
+    #[test]
+    fn a_lone_surrogate_escape_is_malformed_even_in_a_field_nobody_reads() {
+        let with = |x: &str| format!(r#"{{"v":2,"epoch":1,"seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0],"x":"{x}"}}"#);
+        for lone in [r"\ud800", r"\udc00", r"a\ud800b", r"\ud800\u0041", r"\udbff"] {
+            let err = EpochCommand::decode(with(lone).as_bytes()).unwrap_err();
+            assert_eq!(err.kind, RejectKind::Malformed, "{lone}: {err}");
+        }
+        // In a key too.
+        assert_eq!(EpochCommand::decode(br#"{"v":2,"epoch":1,"seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0],"\ud800":1}"#).unwrap_err().kind, RejectKind::Malformed);
+        // A proper pair (U+1F600) and an escaped backslash before `ud800` are text.
+        for fine in [r"\ud83d\ude00", r"\\ud800", "\u{1F600}"] {
+            assert!(EpochCommand::decode(with(fine).as_bytes()).is_ok(), "{fine}");
+        }
+    }
+
+    #[test]
+    fn e_stops_need_no_epoch_but_a_given_one_is_checked() {
+        let engage = EStop::decode(br#"{"v":2,"seq":1,"t_us":0,"engaged":true}"#).unwrap();
+        assert_eq!((engage.epoch, engage.engaged), (None, true));
+        let release = EStop { epoch: Some(5), seq: 2, t_us: 3, engaged: false };
+        assert_eq!(release.encode(), br#"{"v":2,"epoch":5,"seq":2,"t_us":3,"engaged":false}"#);
+        assert_eq!(EStop::decode(&release.encode()).unwrap(), release);
+        for bad in [&br#"{"v":2,"epoch":0,"seq":1,"t_us":0,"engaged":true}"#[..], br#"{"v":2,"epoch":9007199254740992,"seq":1,"t_us":0,"engaged":true}"#] {
+            assert_eq!(EStop::decode(bad).unwrap_err().kind, RejectKind::OutOfRange);
+        }
+    }
+
+    #[test]
+    fn the_last_will_is_the_documented_payload() {
+        assert_eq!(last_will(), br#"{"v":2,"seq":0,"t_us":0,"state":"offline"}"#);
+        let will = Status::decode(&last_will()).unwrap();
+        assert_eq!(will, Status { state: RobotState::Offline, ..Status::default() });
     }
 
     #[test]
@@ -263,9 +331,9 @@ mod tests {
                     _ => payload.insert(i, b"0123456789.-e,[]{}\"NaInf"[(next() % 24) as usize]),
                 }
             }
-            if let Ok(cmd) = ServoCommand::decode(&payload) {
+            if let Ok(cmd) = EpochCommand::decode(&payload) {
                 accepted += 1;
-                assert!(cmd.targets.iter().all(|u| u.is_finite() && u.abs() <= 1.0), "{cmd:?}");
+                assert!(cmd.command.targets.iter().all(|u| u.is_finite() && u.abs() <= 1.0), "{cmd:?}");
             }
         }
         // Some single-digit edits stay valid: the fuzz reaches the checks, not only the parser.

@@ -14,7 +14,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use quaid_robot::mqtt::{Endpoint, MqttLink, QoS, Topics};
 use quaid_robot::wire::WireMessage;
-use quaid_robot::{Link, ServoCommand, Telemetry};
+use quaid_robot::{EpochCommand, Link, ServoCommand, Telemetry};
 use quaid_sim::Twin;
 use quaid_sim::device::Clock;
 use quaid_tests::broker::Broker;
@@ -44,7 +44,7 @@ fn echo_robot(broker: &Broker, robot: &str, stop: Arc<AtomicBool>) -> std::threa
     std::thread::spawn(move || {
         while !stop.load(Ordering::Relaxed) {
             let Some(m) = endpoint.recv_timeout(Duration::from_millis(20)) else { continue };
-            let cmd = ServoCommand::decode(&m.payload).expect("valid command");
+            let cmd = EpochCommand::decode(&m.payload).expect("valid command").command;
             let t = Telemetry {
                 seq: cmd.seq,
                 t_us: cmd.t_us,

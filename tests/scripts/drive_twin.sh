@@ -18,11 +18,13 @@ mosquitto_sub "${mq[@]}" -t "$topic/telemetry" -C 3 -W 10 >"$out" &
 sub=$!
 sleep 0.5   # let the subscription reach the broker (QoS 0 streams are not queued)
 
-# t_us: this client's own monotonic-enough clock in microseconds; seq from 1.
+# epoch: this command stream's nonce, drawn at random (1..2^53-1); t_us: this client's own
+# monotonic-enough clock in microseconds; seq from 1.
+epoch=$(( $(od -An -N6 -tu8 /dev/urandom) + 1 ))
 for seq in 1 2 3; do
   t_us=$(( $(date +%s%N) / 1000 ))
   mosquitto_pub "${mq[@]}" -t "$topic/cmd" -q 0 \
-    -m "{\"v\":1,\"seq\":$seq,\"t_us\":$t_us,\"targets\":[0.0,0.1,0.0,0.1,0.0,0.1,0.0,0.1]}"
+    -m "{\"v\":2,\"epoch\":$epoch,\"seq\":$seq,\"t_us\":$t_us,\"targets\":[0.0,0.1,0.0,0.1,0.0,0.1,0.0,0.1]}"
 done
 wait "$sub" || { echo "fewer than 3 telemetry samples arrived"; cat "$out"; exit 1; }
 

@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 
 use quaid_robot::mqtt::{BrokerConfig, Endpoint, MqttLink, QoS, Topics};
 use quaid_robot::wire::{MAX_PAYLOAD_BYTES, RejectKind, WireMessage};
-use quaid_robot::{Inbound, Link, LinkError, RejectCounts, RobotState, ServoCommand, WatchdogState};
+use quaid_robot::{EpochCommand, Inbound, Link, LinkError, RejectCounts, RobotState, ServoCommand, WatchdogState};
 use quaid_sim::device::Clock;
 use quaid_robot::mqtt::{LinkConfig, LinkKind};
 use quaid_tests::open_link;
@@ -165,21 +165,21 @@ fn stale_and_repeated_commands_are_never_applied() {
 /// Each kind of bad payload, as raw bytes (JSON cannot carry NaN: the token is malformed, and
 /// 1e999 overflows f64 in the parser; 1e39 parses as f64 and becomes inf as f32).
 fn bad_payloads() -> Vec<(Vec<u8>, RejectKind)> {
-    let cmd = |targets: &str| format!(r#"{{"v":1,"seq":99,"t_us":0,"targets":[{targets}]}}"#).into_bytes();
+    let cmd = |targets: &str| format!(r#"{{"v":2,"epoch":1,"seq":99,"t_us":0,"targets":[{targets}]}}"#).into_bytes();
     vec![
         (b"{not json".to_vec(), RejectKind::Malformed),
         (cmd("0,0,0,NaN,0,0,0,0"), RejectKind::Malformed),
         (cmd("0,0,0,1e999,0,0,0,0"), RejectKind::Malformed),
-        (br#"{"v":2,"seq":99,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#.to_vec(), RejectKind::WrongVersion),
+        (br#"{"v":1,"seq":99,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#.to_vec(), RejectKind::WrongVersion),
         (cmd("0,0,0,0,0,0,0"), RejectKind::WrongLength),
         (cmd("0,0,0,1e39,0,0,0,0"), RejectKind::NonFinite),
         (cmd("0,0,0,1.5,0,0,0,0"), RejectKind::OutOfRange),
         (vec![b' '; MAX_PAYLOAD_BYTES + 1], RejectKind::TooLarge),
         (Vec::new(), RejectKind::Malformed),
         (vec![0xff, 0x00, 0x13, 0x37, 0x80], RejectKind::Malformed),
-        (b"{\"v\":1,\"seq\":99,\"t_us\":0,\"targets\":[0,0,0,0,0,0,0,0],\"note\":\"\xc3\x28\"}".to_vec(), RejectKind::Malformed),
-        (br#"{"seq":99,"v":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#.to_vec(), RejectKind::Malformed),
-        (br#"{"v":1,"seq":18446744073709551615,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#.to_vec(), RejectKind::OutOfRange),
+        (b"{\"v\":2,\"epoch\":1,\"seq\":99,\"t_us\":0,\"targets\":[0,0,0,0,0,0,0,0],\"note\":\"\xc3\x28\"}".to_vec(), RejectKind::Malformed),
+        (br#"{"seq":99,"v":2,"epoch":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#.to_vec(), RejectKind::Malformed),
+        (br#"{"v":2,"epoch":1,"seq":18446744073709551615,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#.to_vec(), RejectKind::OutOfRange),
     ]
 }
 
@@ -192,12 +192,12 @@ fn bad_commands_are_refused_counted_in_the_status_and_never_applied() {
     let mut expected = RejectCounts::default();
     for _ in 0..2 {
         for (payload, kind) in bad_payloads() {
-            assert_eq!(ServoCommand::decode(&payload).unwrap_err().kind, kind, "{}", String::from_utf8_lossy(&payload));
+            assert_eq!(EpochCommand::decode(&payload).unwrap_err().kind, kind, "{}", String::from_utf8_lossy(&payload));
             raw.publish(&topics.cmd, QoS::AtMostOnce, false, payload).unwrap();
             expected.count(kind);
         }
         // A bad e-stop payload is refused too (and does not release or engage anything).
-        raw.publish(&topics.estop, QoS::AtLeastOnce, false, b"{\"v\":1,\"engaged\":1}".to_vec()).unwrap();
+        raw.publish(&topics.estop, QoS::AtLeastOnce, false, b"{\"v\":2,\"engaged\":1}".to_vec()).unwrap();
         expected.count(RejectKind::Malformed);
     }
     let mut trainer = MqttLink::connect(&broker.config("trainer"), "bad-0").unwrap();
@@ -230,7 +230,8 @@ fn fuzzed_payloads_through_the_broker_never_crash_and_are_all_accounted_for() {
     for chunk in 0..8u64 {
         for i in 0..250u64 {
             let seq = chunk * 250 + i + 2;
-            let valid = ServoCommand { seq, t_us: 0, targets: std::array::from_fn(|k| ((seq + k as u64) % 21) as f32 / 10.0 - 1.0) };
+            let command = ServoCommand { seq, t_us: 0, targets: std::array::from_fn(|k| ((seq + k as u64) % 21) as f32 / 10.0 - 1.0) };
+            let valid = EpochCommand { epoch: 1, command };
             let mut payload = if next() % 5 == 0 { (0..next() % 1500).map(|_| next() as u8).collect() } else { valid.encode() };
             for _ in 0..(next() % 4) {
                 if payload.is_empty() {
@@ -245,7 +246,7 @@ fn fuzzed_payloads_through_the_broker_never_crash_and_are_all_accounted_for() {
                     _ => payload.insert(at, b"0123456789.-e,[]{}\"NaInf"[(next() % 24) as usize]),
                 }
             }
-            match ServoCommand::decode(&payload) {
+            match EpochCommand::decode(&payload) {
                 Ok(_) => accepted += 1,
                 Err(e) => expected.count(e.kind),
             }
@@ -254,7 +255,7 @@ fn fuzzed_payloads_through_the_broker_never_crash_and_are_all_accounted_for() {
         // Every payload is accounted for: refused per kind, or applied / stale / out of order.
         let status = observer.status_until(WAIT, |s| {
             let c = s.commands;
-            s.rejected.total() + c.applied + c.stale + c.out_of_order == expected.total() + accepted
+            s.rejected.total() + c.applied + c.stale + c.out_of_order + c.wrong_epoch == expected.total() + accepted
         });
         assert_eq!(status.rejected, expected, "after chunk {chunk}");
     }
@@ -510,14 +511,17 @@ fn the_shipped_acl_keeps_each_robot_to_its_own_topics_and_its_client_id_to_itsel
     let mut b = Endpoint::connect(&broker.config("rob-b"), "quaid-twin-0-robot", &[], None).unwrap();
     let spoof = quaid_robot::Status { seq: 999, state: RobotState::Estopped, ..quaid_robot::Status::default() };
     b.publish(&a.status, QoS::AtLeastOnce, true, spoof.encode()).unwrap();
-    b.publish(&a.telemetry, QoS::AtMostOnce, false, b"{\"v\":1,\"seq\":999}".to_vec()).unwrap();
-    b.publish(&a.cmd, QoS::AtMostOnce, false, command(2, epoch, [0.5; 8]).encode()).unwrap();
+    b.publish(&a.telemetry, QoS::AtMostOnce, false, b"{\"v\":2,\"seq\":999}".to_vec()).unwrap();
+    // Even with the trainer's epoch.
+    let spoofed = EpochCommand { epoch: trainer.epoch(), command: command(2, epoch, [0.5; 8]) };
+    b.publish(&a.cmd, QoS::AtMostOnce, false, spoofed.encode()).unwrap();
     let own = quaid_robot::Status { seq: 7, state: RobotState::Online, ..quaid_robot::Status::default() };
     b.publish(&Topics::new("rob-b").status, QoS::AtLeastOnce, true, own.encode()).unwrap();
     // The trainer can command only its robot: its command to b is dropped by the broker.
     let mut to_b = Endpoint::connect(&broker.config("trainer-twin-0"), "ignored", &[], None);
     if let Ok(e) = to_b.as_mut() {
-        e.publish(&Topics::new("rob-b").cmd, QoS::AtMostOnce, false, command(1, epoch, [0.5; 8]).encode()).unwrap();
+        let to_b = EpochCommand { epoch: 1, command: command(1, epoch, [0.5; 8]) };
+        e.publish(&Topics::new("rob-b").cmd, QoS::AtMostOnce, false, to_b.encode()).unwrap();
     }
 
     // a still answers its trainer (who had to reconnect after `to_b` took its login's id).

@@ -1,6 +1,7 @@
-//! One connection to the broker: publish without blocking, receive from a bounded queue; its
-//! event loop runs on its own thread.
+//! One MQTT 5 connection to the broker: publish without blocking, receive from a bounded queue;
+//! its event loop runs on its own thread.
 
+use std::collections::{HashMap, VecDeque};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::sync::{Arc, Condvar, Mutex};
@@ -8,10 +9,9 @@ use std::thread::JoinHandle;
 use std::path::PathBuf;
 use std::time::Duration;
 
-use rumqttc::{
-    Client, ConnectReturnCode, ConnectionError, Event, LastWill, MqttOptions, NetworkOptions, Outgoing, Packet, SubscribeFilter,
-    TlsConfiguration, Transport,
-};
+use rumqttc::v5::mqttbytes::v5::{ConnectReturnCode, Filter, LastWill, Packet, PubAckReason, PubRecReason, SubscribeReasonCode};
+use rumqttc::v5::{Client, ConnectionError, Event, MqttOptions};
+use rumqttc::{NetworkOptions, Outgoing, TlsConfiguration, Transport};
 
 use super::{BrokerConfig, KEEP_ALIVE, MAX_PACKET_BYTES, QoS, TlsFiles, describe_address, parse_url};
 use crate::LinkError;
@@ -36,7 +36,15 @@ pub struct EndpointStats {
     pub inbound_dropped: u64,
     /// Outgoing messages dropped because rumqttc's request queue was full.
     pub outbound_dropped: u64,
+    /// QoS 1 publishes the broker acknowledged with a failure reason (an ACL's "not authorized").
+    pub publishes_refused: u64,
 }
+
+/// A persistent session outlives any disconnection (MQTT 5's "never expires", as MQTT 3.1.1's
+/// `clean_session = false`).
+const SESSION_NEVER_EXPIRES: u32 = u32::MAX;
+/// The most QoS 1 publishes in flight (unacknowledged) at once.
+const INFLIGHT: u16 = 100;
 
 #[derive(Default)]
 struct ConnState {
@@ -48,6 +56,8 @@ struct ConnState {
     last_error: Option<String>,
     finished: bool,
     stats: EndpointStats,
+    /// Per topic, the first refusal of a publish to it (as warned).
+    refusals: Vec<(String, String)>,
 }
 
 struct Shared {
@@ -55,6 +65,9 @@ struct Shared {
     changed: Condvar,
     stop: AtomicBool,
     inbound_dropped: AtomicU64,
+    /// Topics of the QoS 1 publishes queued and not yet sent, in order: rumqttc reports a sent
+    /// publish by its packet id only.
+    queued: Mutex<VecDeque<String>>,
 }
 
 impl Shared {
@@ -86,26 +99,27 @@ impl Endpoint {
     ) -> Result<Self, LinkError> {
         let url = parse_url(&config.url).map_err(LinkError::Down)?;
         let mut options = MqttOptions::new(client_id, url.host.clone(), url.port);
+        let mut network = NetworkOptions::new();
+        network.set_tcp_nodelay(true);
         options
-            .set_clean_session(false)
+            .set_clean_start(false)
+            .set_session_expiry_interval(Some(SESSION_NEVER_EXPIRES))
             .set_keep_alive(KEEP_ALIVE)
-            .set_max_packet_size(MAX_PACKET_BYTES, MAX_PACKET_BYTES)
+            .set_max_packet_size(Some(MAX_PACKET_BYTES as u32))
             .set_request_channel_capacity(config.queue.max(1))
-            .set_inflight(100);
+            .set_outgoing_inflight_upper_limit(INFLIGHT)
+            .set_connection_timeout(config.connect_timeout.as_secs().max(1))
+            .set_network_options(network);
         if let Some(user) = &config.username {
             options.set_credentials(user.clone(), config.password.clone().unwrap_or_default());
         }
         if let Some((topic, payload)) = last_will {
-            options.set_last_will(LastWill::new(topic, payload, QoS::AtLeastOnce, true));
+            options.set_last_will(LastWill::new(topic, payload, QoS::AtLeastOnce, true, None));
         }
         if url.tls {
             options.set_transport(Transport::tls_with_config(tls_configuration(&config.tls)?));
         }
-        let (client, mut connection) = Client::new(options, config.queue.max(1));
-        let mut network = NetworkOptions::new();
-        network.set_tcp_nodelay(true);
-        network.set_connection_timeout(config.connect_timeout.as_secs().max(1));
-        connection.eventloop.set_network_options(network);
+        let (client, connection) = Client::new(options, config.queue.max(1));
 
         let (tx, inbox) = sync_channel(config.queue.max(1));
         let shared = Arc::new(Shared {
@@ -113,8 +127,9 @@ impl Endpoint {
             changed: Condvar::new(),
             stop: AtomicBool::new(false),
             inbound_dropped: AtomicU64::new(0),
+            queued: Mutex::new(VecDeque::new()),
         });
-        let subs: Vec<SubscribeFilter> = subscriptions.iter().map(|(t, q)| SubscribeFilter::new(t.to_string(), *q)).collect();
+        let subs: Vec<Filter> = subscriptions.iter().map(|(t, q)| Filter::new(t.to_string(), *q)).collect();
         let thread = {
             let (client, shared) = (client.clone(), shared.clone());
             std::thread::Builder::new()
@@ -154,9 +169,17 @@ impl Endpoint {
 
     /// Queues a publish; never blocks. A full queue drops the message, counts it and returns false.
     pub fn publish(&mut self, topic: &str, qos: QoS, retain: bool, payload: Vec<u8>) -> Result<bool, LinkError> {
+        // Queued first: the event loop may send it before `try_publish` returns.
+        let tracked = qos != QoS::AtMostOnce;
+        if tracked {
+            self.shared.queued.lock().unwrap_or_else(|e| e.into_inner()).push_back(topic.to_string());
+        }
         match self.client.try_publish(topic, qos, retain, payload) {
             Ok(()) => Ok(true),
             Err(_) => {
+                if tracked {
+                    self.shared.queued.lock().unwrap_or_else(|e| e.into_inner()).pop_back();
+                }
                 self.check_alive()?;
                 self.outbound_dropped += 1;
                 Ok(false)
@@ -185,6 +208,18 @@ impl Endpoint {
         (state.connected, state.last_error.clone())
     }
 
+    /// The broker's refusal of our publishes to `topic`, as warned (`None`: none seen).
+    pub fn refusal(&self, topic: &str) -> Option<String> {
+        let state = self.shared.state.lock().unwrap_or_else(|e| e.into_inner());
+        state.refusals.iter().find(|(t, _)| t == topic).map(|(_, why)| why.clone())
+    }
+
+    /// Every refusal warned, one per topic.
+    pub fn refusals(&self) -> Vec<String> {
+        let state = self.shared.state.lock().unwrap_or_else(|e| e.into_inner());
+        state.refusals.iter().map(|(_, why)| why.clone()).collect()
+    }
+
     pub fn stats(&self) -> EndpointStats {
         let state = self.shared.state.lock().unwrap_or_else(|e| e.into_inner());
         EndpointStats {
@@ -206,8 +241,13 @@ impl Drop for Endpoint {
     }
 }
 
-fn event_loop(mut connection: rumqttc::Connection, client: Client, subs: Vec<SubscribeFilter>, tx: SyncSender<Received>, shared: Arc<Shared>) {
+fn event_loop(mut connection: rumqttc::v5::Connection, client: Client, subs: Vec<Filter>, tx: SyncSender<Received>, shared: Arc<Shared>) {
     let mut first = true;
+    // Topic of each QoS 1 publish in flight, by packet id (one sent again keeps its id).
+    let mut inflight: HashMap<u16, String> = HashMap::new();
+    // A publish held back because its packet id was still in flight (rumqttc's "collision").
+    let mut collided: Option<(u16, String)> = None;
+    let next_queued = || shared.queued.lock().unwrap_or_else(|e| e.into_inner()).pop_front();
     for event in connection.iter() {
         match event {
             Ok(Event::Incoming(Packet::ConnAck(ack))) => {
@@ -216,6 +256,12 @@ fn event_loop(mut connection: rumqttc::Connection, client: Client, subs: Vec<Sub
                 // program's subscriptions under this client id.
                 if (first || !ack.session_present) && !subs.is_empty() {
                     let _ = client.try_subscribe_many(subs.clone());
+                }
+                if !ack.session_present {
+                    // rumqttc dropped what was in flight (and what was queued before the
+                    // disconnection): what goes out next is what was queued since.
+                    inflight.clear();
+                    collided = None;
                 }
                 let resubscribed = !first && !ack.session_present;
                 first = false;
@@ -229,7 +275,7 @@ fn event_loop(mut connection: rumqttc::Connection, client: Client, subs: Vec<Sub
                 });
             }
             Ok(Event::Incoming(Packet::Publish(p))) => {
-                let message = Received { topic: p.topic, payload: p.payload.to_vec() };
+                let message = Received { topic: String::from_utf8_lossy(&p.topic).into_owned(), payload: p.payload.to_vec() };
                 match tx.try_send(message) {
                     Ok(()) => {}
                     Err(TrySendError::Full(_)) => {
@@ -238,18 +284,46 @@ fn event_loop(mut connection: rumqttc::Connection, client: Client, subs: Vec<Sub
                     Err(TrySendError::Disconnected(_)) => break,
                 }
             }
-            Ok(Event::Incoming(Packet::SubAck(_))) => shared.update(|s| s.subscribed = true),
+            Ok(Event::Incoming(Packet::SubAck(ack))) => {
+                for (filter, code) in subs.iter().zip(&ack.return_codes) {
+                    if !matches!(code, SubscribeReasonCode::Success(_)) {
+                        eprintln!("quaid: the broker refused my subscription to {}: {code:?}", filter.path);
+                    }
+                }
+                shared.update(|s| s.subscribed = true);
+            }
+            Ok(Event::Outgoing(Outgoing::Publish(pkid))) if pkid != 0 && !inflight.contains_key(&pkid) => {
+                let topic = match collided.take() {
+                    Some((id, topic)) if id == pkid => Some(topic),
+                    other => {
+                        collided = other;
+                        next_queued()
+                    }
+                };
+                inflight.insert(pkid, topic.unwrap_or_default());
+            }
+            Ok(Event::Outgoing(Outgoing::AwaitAck(pkid))) => collided = next_queued().map(|topic| (pkid, topic)),
+            Ok(Event::Incoming(Packet::PubAck(ack))) => {
+                let topic = inflight.remove(&ack.pkid);
+                if let Some(why) = puback_failure(&ack.reason) {
+                    refused(&shared, topic, why);
+                }
+            }
+            Ok(Event::Incoming(Packet::PubRec(rec))) => {
+                let topic = inflight.remove(&rec.pkid);
+                if let Some(why) = pubrec_failure(&rec.reason) {
+                    refused(&shared, topic, why);
+                }
+            }
             Ok(Event::Outgoing(Outgoing::Disconnect)) => break,
             Ok(_) => {}
             Err(e) => {
-                if let ConnectionError::ConnectionRefused(code @ (ConnectReturnCode::BadUserNamePassword | ConnectReturnCode::NotAuthorized)) = e {
-                    let why = match code {
-                        ConnectReturnCode::BadUserNamePassword => "bad user name or password",
-                        _ => "not authorized",
-                    };
+                if let ConnectionError::ConnectionRefused(code) = &e
+                    && let Some(why) = login_refusal(code)
+                {
                     shared.update(|s| {
                         s.connected = false;
-                        s.refused = Some(format!("the broker refused the login: {why} (ConnAck {code:?})"));
+                        s.refused = Some(why);
                     });
                     break;
                 }
@@ -268,6 +342,56 @@ fn event_loop(mut connection: rumqttc::Connection, client: Client, subs: Vec<Sub
     shared.update(|s| {
         s.connected = false;
         s.finished = true;
+    });
+}
+
+/// A ConnAck that ends the connection for good, in words.
+fn login_refusal(code: &ConnectReturnCode) -> Option<String> {
+    Some(match code {
+        ConnectReturnCode::BadUserNamePassword => "the broker refused the login: bad user name or password (ConnAck reason code 0x86)".into(),
+        ConnectReturnCode::NotAuthorized => "the broker refused the login: not authorized (ConnAck reason code 0x87)".into(),
+        ConnectReturnCode::UnsupportedProtocolVersion => {
+            "the broker does not speak MQTT 5 (ConnAck reason code 0x84, unsupported protocol version): quaid needs an MQTT 5 broker, such as Mosquitto 2".into()
+        }
+        _ => return None,
+    })
+}
+
+/// The failure a PubAck reports, in words (`None`: delivered, or nobody subscribed).
+fn puback_failure(reason: &PubAckReason) -> Option<&'static str> {
+    Some(match reason {
+        PubAckReason::Success | PubAckReason::NoMatchingSubscribers => return None,
+        PubAckReason::NotAuthorized => "not authorized",
+        PubAckReason::TopicNameInvalid => "topic name invalid",
+        PubAckReason::QuotaExceeded => "quota exceeded",
+        PubAckReason::PayloadFormatInvalid => "payload format invalid",
+        PubAckReason::PacketIdentifierInUse => "packet identifier in use",
+        PubAckReason::UnspecifiedError | PubAckReason::ImplementationSpecificError => "unspecified error",
+    })
+}
+
+fn pubrec_failure(reason: &PubRecReason) -> Option<&'static str> {
+    Some(match reason {
+        PubRecReason::Success | PubRecReason::NoMatchingSubscribers => return None,
+        PubRecReason::NotAuthorized => "not authorized",
+        PubRecReason::TopicNameInvalid => "topic name invalid",
+        PubRecReason::QuotaExceeded => "quota exceeded",
+        PubRecReason::PayloadFormatInvalid => "payload format invalid",
+        PubRecReason::PacketIdentifierInUse => "packet identifier in use",
+        PubRecReason::UnspecifiedError | PubRecReason::ImplementationSpecificError => "unspecified error",
+    })
+}
+
+/// Counts a refused publish and warns once per topic.
+fn refused(shared: &Shared, topic: Option<String>, why: &str) {
+    let topic = topic.filter(|t| !t.is_empty()).unwrap_or_else(|| "a topic I lost track of across a reconnection".into());
+    shared.update(|s| {
+        s.stats.publishes_refused += 1;
+        if !s.refusals.iter().any(|(t, _)| *t == topic) {
+            let message = format!("the broker refused my publish to {topic}: {why}");
+            eprintln!("quaid: {message}; further refusals on this topic are only counted");
+            s.refusals.push((topic, message));
+        }
     });
 }
 

@@ -3,9 +3,9 @@
 
 use std::time::{Duration, Instant};
 
-use super::{BrokerConfig, Endpoint, EndpointStats, QoS, Received, Topics, check_robot_id, count_reject};
+use super::{BrokerConfig, Endpoint, EndpointStats, QoS, Received, Topics, check_robot_id, count_reject, draw_epoch};
 use crate::wire::WireMessage;
-use crate::{EStop, Inbound, Intervention, Link, LinkError, MocapPose, RejectCounts, RobotState, ServoCommand, Status, Telemetry};
+use crate::{EStop, EpochCommand, Inbound, Intervention, Link, LinkError, MocapPose, RejectCounts, RobotState, ServoCommand, Status, Telemetry};
 
 /// What the trainer's link counted.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -35,7 +35,12 @@ pub struct MqttLink {
     pending: Option<Telemetry>,
     status: Option<Status>,
     estop_seq: u64,
-    epoch: Instant,
+    /// This link's command stream (PROTOCOL.md, "Streams"): in every command and e-stop.
+    epoch: u64,
+    /// The broker connection (`EndpointStats::connects`) whose first command went out as QoS 1,
+    /// a probe of our right to publish commands: the broker answers a refused one.
+    probed: u64,
+    clock: Instant,
     stats: LinkStats,
     /// The login, to name it when the robot answers none of our commands.
     username: Option<String>,
@@ -66,7 +71,9 @@ impl MqttLink {
             pending: None,
             status: None,
             estop_seq: 0,
-            epoch: Instant::now(),
+            epoch: draw_epoch()?,
+            probed: 0,
+            clock: Instant::now(),
             stats: LinkStats::default(),
             username: broker.username.clone(),
         })
@@ -113,13 +120,18 @@ impl MqttLink {
     /// Engages or releases the robot's e-stop (retained, QoS 1).
     pub fn set_estop(&mut self, engaged: bool) -> Result<(), LinkError> {
         self.estop_seq += 1;
-        let msg = EStop { seq: self.estop_seq, t_us: self.epoch.elapsed().as_micros() as u64, engaged };
+        let msg = EStop { epoch: Some(self.epoch), seq: self.estop_seq, t_us: self.clock.elapsed().as_micros() as u64, engaged };
         self.endpoint.publish(&self.topics.estop, QoS::AtLeastOnce, true, msg.encode())?;
         Ok(())
     }
 
     pub fn stats(&self) -> LinkStats {
         LinkStats { endpoint: self.endpoint.stats(), ..self.stats }
+    }
+
+    /// The epoch this link's commands and e-stops carry.
+    pub fn epoch(&self) -> u64 {
+        self.epoch
     }
 
     /// Files one message; returns a telemetry sample that is new.
@@ -165,11 +177,18 @@ impl MqttLink {
 }
 
 impl Link for MqttLink {
-    /// Publishes the command (QoS 0). A command that would fail the robot's checks is refused
-    /// here; a command lost on the way shows as a missing acknowledgement.
+    /// Publishes the command in this link's epoch: QoS 0, but the first after each connection
+    /// QoS 1 (a broker answers a refused QoS 1 publish; a duplicate is dropped by its `seq`). A
+    /// command that would fail the robot's checks is refused here; a command lost on the way
+    /// shows as a missing acknowledgement.
     fn send(&mut self, cmd: &ServoCommand) -> Result<(), LinkError> {
         cmd.check().map_err(|e| LinkError::Refused(e.to_string()))?;
-        self.endpoint.publish(&self.topics.cmd, QoS::AtMostOnce, false, cmd.encode())?;
+        let connects = self.endpoint.stats().connects;
+        let qos = if connects == self.probed { QoS::AtMostOnce } else { QoS::AtLeastOnce };
+        let msg = EpochCommand { epoch: self.epoch, command: cmd.clone() };
+        if self.endpoint.publish(&self.topics.cmd, qos, false, msg.encode())? {
+            self.probed = connects;
+        }
         self.stats.commands_sent += 1;
         Ok(())
     }
@@ -189,14 +208,15 @@ impl Link for MqttLink {
                     (false, Some(e)) => LinkError::Down(format!("not connected to the broker: {e}")),
                     _ if self.status.is_some_and(|s| s.state == RobotState::Offline) => offline(&self.robot),
                     // Online, commanded, and never a word back: most likely the broker drops our
-                    // commands (an MQTT 3.1.1 client is not told of an ACL's refusal).
-                    _ if self.last_telemetry.is_none() && self.stats.commands_sent > 0 && self.status.is_some_and(|s| s.state == RobotState::Online) => LinkError::Refused(format!(
-                        "robot `{}` is online but answered none of {} command(s): may login `{}` publish to {}? A broker drops what its ACL forbids without telling the client",
-                        self.robot,
-                        self.stats.commands_sent,
-                        self.username.as_deref().unwrap_or("(anonymous)"),
-                        self.topics.cmd
-                    )),
+                    // commands (it says so to the QoS 1 probe; a QoS 0 command is dropped silently).
+                    _ if self.last_telemetry.is_none() && self.stats.commands_sent > 0 && self.status.is_some_and(|s| s.state == RobotState::Online) => {
+                        let login = self.username.as_deref().unwrap_or("(anonymous)");
+                        let why = match self.endpoint.refusal(&self.topics.cmd) {
+                            Some(refused) => format!("{refused} (login `{login}`)"),
+                            None => format!("may login `{login}` publish to {}? A broker drops what its ACL forbids, and tells only a QoS 1 publisher", self.topics.cmd),
+                        };
+                        LinkError::Refused(format!("robot `{}` is online but answered none of {} command(s): {why}", self.robot, self.stats.commands_sent))
+                    }
                     _ => LinkError::Timeout(timeout),
                 });
             };

@@ -6,8 +6,11 @@
 //! What rumqttc leaves to us, and how it is done here:
 //! - One thread owns the rumqttc `Connection` and only moves packets: incoming publishes go into a
 //!   bounded queue (`try_send`; a full queue drops and counts), nothing it calls can block.
-//! - Persistent session (`clean_session = false`) with the protocol's fixed client id; rumqttc
-//!   does not resubscribe, so the thread subscribes whenever a ConnAck says no session present.
+//! - MQTT 5 (rumqttc's `v5`): a broker answers a refused QoS 1 publish with a reason code, which
+//!   the thread counts and reports once per topic (rumqttc only logs it).
+//! - Persistent session (`clean_start = false` and a session expiry interval) with the protocol's
+//!   fixed client id; rumqttc does not resubscribe, so the thread subscribes whenever a ConnAck
+//!   says no session present.
 //! - No per-message delivery confirmation (and QoS 1 queues are dropped on a clean reconnect):
 //!   commands are acknowledged end to end by `telemetry.last_cmd_seq` ([`MqttLink::wait_ack`]).
 //! - Stale input: telemetry and mocap whose `seq` (or telemetry `t_us`) does not advance are
@@ -16,11 +19,11 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-pub use rumqttc::QoS;
+pub use rumqttc::v5::mqttbytes::QoS;
 use serde::{Deserialize, Serialize};
 
 use crate::RejectCounts;
-use crate::wire::RejectKind;
+use crate::wire::{MAX_COUNTER, RejectKind};
 
 pub mod config;
 pub mod endpoint;
@@ -126,10 +129,32 @@ pub fn describe_address(url: &str, parsed: &BrokerUrl) -> String {
     format!("{scheme}://{}:{}{note}", parsed.host, parsed.port)
 }
 
-/// Checks a robot id against PROTOCOL.md: `[a-z0-9_-]{1,32}`.
+/// Checks a robot id against PROTOCOL.md: `[a-z0-9_-]{1,32}`, and not one of the shipped ACL's
+/// other logins (`observer`, `mocap`, `trainer…`): a robot's login is its id, and the ACL
+/// denies those logins their own `quaid/{login}/…` topics.
 pub fn check_robot_id(id: &str) -> Result<(), String> {
     let ok = (1..=32).contains(&id.len()) && id.bytes().all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_' || b == b'-');
-    if ok { Ok(()) } else { Err(format!("robot id `{id}` must be 1 to 32 characters of a-z, 0-9, _ and -")) }
+    if !ok {
+        return Err(format!("robot id `{id}` must be 1 to 32 characters of a-z, 0-9, _ and -"));
+    }
+    if id == "observer" || id == "mocap" || id.starts_with("trainer") {
+        return Err(format!("robot id `{id}` is reserved: `observer`, `mocap` and `trainer…` are the broker's other logins (robot/mosquitto/acl)"));
+    }
+    Ok(())
+}
+
+/// A new command stream's epoch (PROTOCOL.md, "Streams"): 1..=2^53 − 1 from the OS's random
+/// source (through ring, which the TLS stack already has).
+pub fn draw_epoch() -> Result<u64, crate::LinkError> {
+    let mut bytes = [0u8; 8];
+    // Deprecated only for lacking post-quantum key exchange (see `endpoint::tls_configuration`).
+    #[allow(deprecated)]
+    let provider = rustls::crypto::ring::default_provider();
+    provider
+        .secure_random
+        .fill(&mut bytes)
+        .map_err(|_| crate::LinkError::Down("cannot draw a command epoch: the OS random source failed".into()))?;
+    Ok(u64::from_le_bytes(bytes) % MAX_COUNTER + 1)
 }
 
 /// The topics of one robot (PROTOCOL.md).
@@ -170,6 +195,26 @@ pub fn count_reject(counts: &mut RejectCounts, kind: RejectKind, detail: &str) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn reserved_logins_are_no_robot_ids() {
+        for id in ["observer", "mocap", "trainer", "trainer-twin-0"] {
+            assert!(check_robot_id(id).unwrap_err().contains("reserved"), "{id}");
+        }
+        for id in ["twin-0", "quaid1", "a-trainer", "observers", "mocap2"] {
+            assert_eq!(check_robot_id(id), Ok(()), "{id}");
+        }
+    }
+
+    #[test]
+    fn epochs_are_drawn_in_range_and_differ() {
+        let epochs: Vec<u64> = (0..100).map(|_| draw_epoch().unwrap()).collect();
+        assert!(epochs.iter().all(|e| (1..=MAX_COUNTER).contains(e)));
+        let mut unique = epochs.clone();
+        unique.sort_unstable();
+        unique.dedup();
+        assert_eq!(unique.len(), epochs.len());
+    }
 
     #[test]
     fn an_address_names_its_port_and_whether_it_was_defaulted() {
