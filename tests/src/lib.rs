@@ -60,14 +60,20 @@ impl DeviceThread {
 
     /// The same, logged in as `user`.
     pub fn start_as(broker: &broker::Broker, user: &str, robot: &str, config: TwinConfig, clock: Clock) -> Self {
+        let device = Self::spawn_as(broker, user, robot, config, clock);
+        let mut observer = Observer::connect(&broker.config("observer"), robot, "test-ready");
+        observer.status_until(Duration::from_secs(10), |s| s.state != quaid_robot::RobotState::Offline);
+        device
+    }
+
+    /// Starts the device without waiting for its status (which the broker may refuse).
+    pub fn spawn_as(broker: &broker::Broker, user: &str, robot: &str, config: TwinConfig, clock: Clock) -> Self {
         let stop = Arc::new(AtomicBool::new(false));
         let (cfg, id, flag) = (broker.config(user), robot.to_string(), stop.clone());
         let handle = std::thread::spawn(move || {
             let twin = Twin::from_config(config).map_err(|e| LinkError::Down(e.to_string()))?;
             device::run(twin, &cfg, &id, clock, &flag)
         });
-        let mut observer = Observer::connect(&broker.config("observer"), robot, "test-ready");
-        observer.status_until(Duration::from_secs(10), |s| s.state != quaid_robot::RobotState::Offline);
         Self { stop, handle: Some(handle) }
     }
 

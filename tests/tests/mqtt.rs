@@ -4,8 +4,8 @@
 use std::time::{Duration, Instant};
 
 use quaid_robot::mqtt::{BrokerConfig, Endpoint, MqttLink, QoS, Topics};
-use quaid_robot::wire::{MAX_PAYLOAD_BYTES, RejectKind, WireMessage};
-use quaid_robot::{EpochCommand, Inbound, Link, LinkError, RejectCounts, RobotState, ServoCommand, WatchdogState};
+use quaid_robot::wire::{MAX_COUNTER, MAX_PAYLOAD_BYTES, RejectKind, WireMessage};
+use quaid_robot::{EStop, EpochCommand, Inbound, Link, LinkError, RejectCounts, RobotState, ServoCommand, WatchdogState};
 use quaid_sim::device::Clock;
 use quaid_robot::mqtt::{LinkConfig, LinkKind};
 use quaid_tests::open_link;
@@ -575,18 +575,235 @@ fn a_flood_of_ten_thousand_bad_commands_is_counted_and_the_robot_stays_up() {
     drop(device.stop());
 }
 
-/// A trainer whose login may not publish commands (the ACL's `observer`): the broker drops them
-/// silently, and the link says what is likely wrong instead of only "no telemetry".
+/// A trainer whose login may not publish commands or e-stops (the shipped ACL's `observer`):
+/// the broker refuses its QoS 1 probe command and its e-stop, and the link says so.
 #[test]
-fn a_trainer_without_publish_rights_is_told_so() {
-    let broker = Broker::start();
-    let device = DeviceThread::start(&broker, "ro-0", twin_config(""), Clock::Lockstep);
+fn a_trainer_without_publish_rights_is_told_the_broker_refused_them() {
+    let broker = Broker::start_shipped(&["ro-0", "observer"]);
+    let device = DeviceThread::start_as(&broker, "ro-0", "ro-0", twin_config(""), Clock::Lockstep);
     let mut link = MqttLink::connect(&broker.config("observer"), "ro-0").unwrap();
     link.wait_status(WAIT, |s| s.state == RobotState::Online).expect("the robot's status");
     link.send(&command(1, Instant::now(), [0.0; 8])).unwrap();
     match link.next(Duration::from_millis(500)) {
-        Err(LinkError::Refused(why)) => assert!(why.contains("login `observer`") && why.contains("quaid/ro-0/cmd"), "{why}"),
-        other => panic!("expected a refusal naming the login, got {other:?}"),
+        Err(LinkError::Refused(why)) => {
+            assert!(why.contains("the broker refused my publish to quaid/ro-0/cmd: not authorized") && why.contains("login `observer`"), "{why}")
+        }
+        other => panic!("expected a refusal naming the topic and the login, got {other:?}"),
     }
+    link.set_estop(true).unwrap();
+    wait_for("the e-stop's refusal", || link.stats().endpoint.publishes_refused == 2);
+    assert_eq!(link.refusals(), ["the broker refused my publish to quaid/ro-0/cmd: not authorized", "the broker refused my publish to quaid/ro-0/estop: not authorized"]);
+    let report = device.stop();
+    assert_eq!((report.status.commands.applied, report.twin.stats().commands_applied), (0, 0));
+}
+
+/// Waits until `done` (panics naming `what` after `WAIT`).
+fn wait_for(what: &str, done: impl Fn() -> bool) {
+    let deadline = Instant::now() + WAIT;
+    while !done() {
+        assert!(Instant::now() < deadline, "{what}: not within {WAIT:?}");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// A twin logged in as a login whose ACL denies its robot's status (robot `twin-0` as `rob-b`):
+/// the broker refuses every status, the twin counts them and warns once, naming the topic.
+#[test]
+fn a_twin_whose_status_the_broker_refuses_counts_it_and_names_the_topic() {
+    let broker = Broker::start_shipped(&["twin-0", "rob-b"]);
+    let device = DeviceThread::spawn_as(&broker, "rob-b", "twin-0", twin_config("[device]\nstatus_period_ms = 100"), Clock::Lockstep);
+    // Its first status goes out at once, then one every 100 ms.
+    std::thread::sleep(Duration::from_secs(1));
+    let report = device.stop();
+    assert!(report.endpoint.publishes_refused >= 3, "{:?}", report.endpoint);
+    assert_eq!(report.refused, ["the broker refused my publish to quaid/twin-0/status: not authorized"]);
+}
+
+/// An e-stop on the robot's topic, as any client with write rights may send it.
+fn publish_estop(raw: &mut Endpoint, robot: &str, estop: EStop) {
+    raw.publish(&Topics::new(robot).estop, QoS::AtLeastOnce, false, estop.encode()).unwrap();
+}
+
+fn trainer_at(broker: &Broker, robot: &str, seqs: std::ops::RangeInclusive<u64>) -> MqttLink {
+    let mut trainer = MqttLink::connect(&broker.config("trainer"), robot).unwrap();
+    let clock = Instant::now();
+    for seq in seqs {
+        trainer.send(&command(seq, clock, [0.0; 8])).unwrap();
+        assert_eq!(trainer.wait_ack(seq, WAIT).expect("acknowledged").telemetry.last_cmd_seq, seq);
+    }
+    trainer
+}
+
+#[test]
+fn a_release_after_a_higher_seq_engage_is_refused() {
+    let broker = Broker::start();
+    let device = DeviceThread::start(&broker, "hi-0", twin_config(""), Clock::Lockstep);
+    let mut trainer = trainer_at(&broker, "hi-0", 1..=1);
+    let mut raw = Endpoint::connect(&broker.config("trainer"), "test-raw", &[], None).unwrap();
+    let epoch = Some(trainer.epoch());
+    publish_estop(&mut raw, "hi-0", EStop { epoch, seq: MAX_COUNTER, t_us: 0, engaged: true });
+    publish_estop(&mut raw, "hi-0", EStop { epoch, seq: 2, t_us: 0, engaged: false });
+    let status = trainer.wait_status(WAIT, |s| s.commands.releases_refused == 1).expect("the release refused");
+    assert_eq!(status.state, RobotState::Estopped);
+    // The trainer's own next release (its e-stop seq 1) is below that engage too: fail-safe, the
+    // robot stays stopped until a new trainer (a new epoch) releases it.
+    trainer.set_estop(false).unwrap();
+    assert_eq!(trainer.wait_status(WAIT, |s| s.commands.releases_refused == 2).unwrap().state, RobotState::Estopped);
+    drop(trainer);
+    let mut fresh = MqttLink::connect(&broker.config("trainer"), "hi-0").unwrap();
+    fresh.set_estop(false).unwrap();
+    fresh.wait_status(WAIT, |s| s.state == RobotState::Online).expect("released by a new epoch");
+    fresh.send(&command(1, Instant::now(), [0.0; 8])).unwrap();
+    fresh.wait_ack(1, WAIT).unwrap();
+    assert_eq!(device.stop().status.commands.applied, 2);
+}
+
+#[test]
+fn a_replayed_old_release_is_refused() {
+    let broker = Broker::start();
+    let device = DeviceThread::start(&broker, "rr-0", twin_config(""), Clock::Lockstep);
+    let mut old = trainer_at(&broker, "rr-0", 1..=1);
+    old.set_estop(true).unwrap();
+    old.set_estop(false).unwrap();
+    old.wait_status(WAIT, |s| s.state == RobotState::Online && s.commands.estopped == 0).unwrap();
+    let epoch = Some(old.epoch());
+    drop(old);
+    let mut new = trainer_at(&broker, "rr-0", 1..=1);
+    new.set_estop(true).unwrap();
+    new.wait_status(WAIT, |s| s.state == RobotState::Estopped).unwrap();
+    // The old trainer's release as it was sent, and one forged with a higher seq: its epoch is over.
+    let mut raw = Endpoint::connect(&broker.config("trainer"), "test-raw", &[], None).unwrap();
+    publish_estop(&mut raw, "rr-0", EStop { epoch, seq: 2, t_us: 0, engaged: false });
+    publish_estop(&mut raw, "rr-0", EStop { epoch, seq: 1000, t_us: 0, engaged: false });
+    let status = new.wait_status(WAIT, |s| s.commands.releases_refused == 2).expect("both refused");
+    assert_eq!(status.state, RobotState::Estopped);
+    new.set_estop(false).unwrap();
+    new.wait_status(WAIT, |s| s.state == RobotState::Online).expect("the new trainer releases");
     drop(device.stop());
+}
+
+#[test]
+fn a_replayed_old_command_stream_from_seq_1_is_refused_and_counted() {
+    let broker = Broker::start();
+    let device = DeviceThread::start(&broker, "rp-0", twin_config(""), Clock::Lockstep);
+    let old = trainer_at(&broker, "rp-0", 1..=5);
+    let epoch = old.epoch();
+    drop(old);
+    let mut new = trainer_at(&broker, "rp-0", 1..=3);
+    let mut raw = Endpoint::connect(&broker.config("trainer"), "test-raw", &[], None).unwrap();
+    let clock = Instant::now();
+    for seq in 1..=5 {
+        let replayed = EpochCommand { epoch, command: command(seq, clock, [0.9; 8]) };
+        raw.publish(&Topics::new("rp-0").cmd, QoS::AtMostOnce, false, replayed.encode()).unwrap();
+    }
+    let status = new.wait_status(WAIT, |s| s.commands.wrong_epoch == 5).expect("the replay counted");
+    assert_eq!((status.commands.applied, status.commands.out_of_order), (8, 0));
+    // The bound stream goes on.
+    new.send(&command(4, clock, [0.0; 8])).unwrap();
+    assert_eq!(new.wait_ack(4, WAIT).unwrap().telemetry.last_cmd_seq, 4);
+    let report = device.stop();
+    assert_eq!(report.twin.stats().commands_applied, 9);
+}
+
+#[test]
+fn a_new_trainer_with_a_new_epoch_takes_over_normally() {
+    let broker = Broker::start();
+    let device = DeviceThread::start(&broker, "to-0", twin_config(""), Clock::Lockstep);
+    // One trainer at a time (they share the client id): each link is dropped before the next.
+    let a = trainer_at(&broker, "to-0", 1..=5).epoch();
+    let b = trainer_at(&broker, "to-0", 1..=3).epoch();
+    // A resumed run: a new link, its seq going on from where the run was.
+    let c = trainer_at(&broker, "to-0", 100..=102).epoch();
+    assert!(a != b && b != c && a != c);
+    let report = device.stop();
+    let counts = report.status.commands;
+    assert_eq!((counts.applied, counts.wrong_epoch, counts.out_of_order), (11, 0, 0), "{counts:?}");
+}
+
+/// An operator's hand-typed engage, without an epoch, from an MQTT 3.1.1 client (mosquitto_pub):
+/// applied at once. Its hand-typed release is not (it names no stream); the trainer's is.
+#[test]
+fn an_epoch_less_engage_works_and_an_epoch_less_release_does_not() {
+    let broker = Broker::start();
+    let device = DeviceThread::start(&broker, "op-0", twin_config(""), Clock::Lockstep);
+    let mut trainer = trainer_at(&broker, "op-0", 1..=1);
+    let mosquitto_pub = |payload: &str| {
+        let port = broker.port.to_string();
+        let out = std::process::Command::new("mosquitto_pub")
+            .args(["-h", "127.0.0.1", "-p", &port, "-u", "trainer", "-P", &password("trainer"), "-t", "quaid/op-0/estop", "-q", "1", "-r", "-m", payload])
+            .output()
+            .expect("mosquitto_pub runs");
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    };
+    mosquitto_pub(r#"{"v":2,"seq":1,"t_us":0,"engaged":true}"#);
+    trainer.wait_status(WAIT, |s| s.state == RobotState::Estopped).expect("engaged");
+    mosquitto_pub(r#"{"v":2,"seq":2,"t_us":0,"engaged":false}"#);
+    let status = trainer.wait_status(WAIT, |s| s.commands.releases_refused == 1).expect("refused");
+    assert_eq!(status.state, RobotState::Estopped);
+    trainer.set_estop(false).unwrap();
+    trainer.wait_status(WAIT, |s| s.state == RobotState::Online).expect("the trainer releases");
+    trainer.send(&command(2, Instant::now(), [0.0; 8])).unwrap();
+    trainer.wait_ack(2, WAIT).unwrap();
+    assert_eq!(device.stop().status.commands.applied, 2);
+}
+
+/// The broker publishes the robot's last will when it loses the robot's connection (here: a
+/// client with a clean start takes its client id for a second): exactly PROTOCOL.md's payload.
+#[test]
+fn the_last_will_is_the_documented_payload_byte_for_byte() {
+    let broker = Broker::start();
+    let device = DeviceThread::start(&broker, "will-0", twin_config(""), Clock::Lockstep);
+    let status = Topics::new("will-0").status;
+    let watch = Endpoint::connect(&broker.config("observer"), "test-will", &[(status.as_str(), QoS::AtLeastOnce)], None).unwrap();
+    let mut thief = std::process::Command::new("mosquitto_sub")
+        .args(["-h", "127.0.0.1", "-p", &broker.port.to_string(), "-u", "robot", "-P", &password("robot"), "-V", "mqttv5"])
+        .args(["-i", "quaid-will-0-robot", "-t", "quaid/will-0/cmd", "-W", "1"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("mosquitto_sub runs");
+    let deadline = Instant::now() + WAIT;
+    let will = loop {
+        let m = watch.recv_timeout(deadline.saturating_duration_since(Instant::now())).expect("the last will");
+        if quaid_robot::Status::decode(&m.payload).is_ok_and(|s| s.state == RobotState::Offline) {
+            break m.payload;
+        }
+    };
+    let _ = thief.wait();
+    assert_eq!(String::from_utf8_lossy(&will), r#"{"v":2,"seq":0,"t_us":0,"state":"offline"}"#);
+    // The robot reconnects by itself.
+    Observer::connect(&broker.config("observer"), "will-0", "test-back").status_until(WAIT, |s| s.state == RobotState::Online);
+    drop(device.stop());
+}
+
+/// The shipped ACL's pattern rules apply to every login: its other logins deny themselves the
+/// topics a robot of their name would have, and quaid refuses those names as robot ids.
+#[test]
+fn the_shipped_acl_lets_no_other_login_publish_as_a_robot_of_its_name() {
+    let logins = ["observer", "mocap", "trainer-twin-0"];
+    let broker = Broker::start_shipped(&logins);
+    let fake = quaid_robot::Status { seq: 1, state: RobotState::Online, ..quaid_robot::Status::default() };
+    for login in logins {
+        let mut e = Endpoint::connect(&broker.config(login), login, &[], None).unwrap();
+        let topics: Vec<String> = ["status", "telemetry", "mocap", "event"].iter().map(|t| format!("quaid/{login}/{t}")).collect();
+        for topic in &topics {
+            e.publish(topic, QoS::AtLeastOnce, true, fake.encode()).unwrap();
+        }
+        wait_for(login, || e.stats().publishes_refused == 4);
+        for topic in &topics {
+            assert_eq!(e.refusal(topic), Some(format!("the broker refused my publish to {topic}: not authorized")));
+        }
+        assert!(MqttLink::connect(&broker.config(login), login).err().expect("a reserved id").to_string().contains("reserved"));
+    }
+    // What they may write still goes through: the bridge's pose of a robot.
+    let mut bridge = Endpoint::connect(&broker.config("mocap"), "mocap", &[], None).unwrap();
+    bridge.publish("quaid/twin-0/mocap", QoS::AtLeastOnce, true, fake.encode()).unwrap();
+    // Nothing of theirs was retained; the bridge's pose was.
+    let watch = Endpoint::connect(&broker.config("observer"), "observer", &[("quaid/#", QoS::AtLeastOnce)], None).unwrap();
+    let mut seen = Vec::new();
+    while let Some(m) = watch.recv_timeout(Duration::from_millis(300)) {
+        seen.push(m.topic);
+    }
+    assert_eq!(seen, ["quaid/twin-0/mocap"]);
+    assert_eq!(bridge.stats().publishes_refused, 0);
 }

@@ -129,6 +129,11 @@ impl MqttLink {
         LinkStats { endpoint: self.endpoint.stats(), ..self.stats }
     }
 
+    /// The broker's refusals of our publishes, one per topic (PROTOCOL.md, "Access").
+    pub fn refusals(&self) -> Vec<String> {
+        self.endpoint.refusals()
+    }
+
     /// The epoch this link's commands and e-stops carry.
     pub fn epoch(&self) -> u64 {
         self.epoch
