@@ -86,9 +86,9 @@ fn the_twin_binary_logs_each_kind_of_bad_input_once() {
     let bad: [&[u8]; 6] = [
         b"{not json",
         br#"{"v":3,"seq":1,"t_us":0,"targets":[0,0,0,0,0,0,0,0]}"#,
-        br#"{"v":1,"seq":1,"t_us":0,"targets":[0,0,0]}"#,
-        br#"{"v":1,"seq":1,"t_us":0,"targets":[0,0,0,1e39,0,0,0,0]}"#,
-        br#"{"v":1,"seq":1,"t_us":0,"targets":[0,0,0,-7,0,0,0,0]}"#,
+        br#"{"v":2,"epoch":1,"seq":1,"t_us":0,"targets":[0,0,0]}"#,
+        br#"{"v":2,"epoch":1,"seq":1,"t_us":0,"targets":[0,0,0,1e39,0,0,0,0]}"#,
+        br#"{"v":2,"epoch":1,"seq":1,"t_us":0,"targets":[0,0,0,-7,0,0,0,0]}"#,
         &[b'x'; 5000],
     ];
     for _ in 0..3 {

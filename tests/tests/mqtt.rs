@@ -579,7 +579,7 @@ fn a_flood_of_ten_thousand_bad_commands_is_counted_and_the_robot_stays_up() {
 /// the broker refuses its QoS 1 probe command and its e-stop, and the link says so.
 #[test]
 fn a_trainer_without_publish_rights_is_told_the_broker_refused_them() {
-    let broker = Broker::start_shipped(&["ro-0", "observer"]);
+    let mut broker = Broker::start_shipped(&["ro-0", "observer"]);
     let device = DeviceThread::start_as(&broker, "ro-0", "ro-0", twin_config(""), Clock::Lockstep);
     let mut link = MqttLink::connect(&broker.config("observer"), "ro-0").unwrap();
     link.wait_status(WAIT, |s| s.state == RobotState::Online).expect("the robot's status");
@@ -593,6 +593,18 @@ fn a_trainer_without_publish_rights_is_told_the_broker_refused_them() {
     link.set_estop(true).unwrap();
     wait_for("the e-stop's refusal", || link.stats().endpoint.publishes_refused == 2);
     assert_eq!(link.refusals(), ["the broker refused my publish to quaid/ro-0/cmd: not authorized", "the broker refused my publish to quaid/ro-0/estop: not authorized"]);
+    // Later commands are QoS 0 (not answered); the first after a reconnection is a probe again.
+    link.send(&command(2, Instant::now(), [0.0; 8])).unwrap();
+    std::thread::sleep(Duration::from_millis(200));
+    assert_eq!(link.stats().endpoint.publishes_refused, 2);
+    broker.restart();
+    wait_for("the reconnection", || link.stats().endpoint.connects == 2);
+    for seq in 3..=4 {
+        link.send(&command(seq, Instant::now(), [0.0; 8])).unwrap();
+    }
+    wait_for("the probe's refusal", || link.stats().endpoint.publishes_refused == 3);
+    std::thread::sleep(Duration::from_millis(200));
+    assert_eq!(link.stats().endpoint.publishes_refused, 3);
     let report = device.stop();
     assert_eq!((report.status.commands.applied, report.twin.stats().commands_applied), (0, 0));
 }
