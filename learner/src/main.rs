@@ -680,6 +680,9 @@ mod tests {
         let candidate = run.join("checkpoints/candidates/step-5");
         std::fs::create_dir_all(&candidate).unwrap();
         std::fs::create_dir_all(run.join("checkpoints/best")).unwrap();
+        for dir in [run.join("checkpoints/best"), candidate.clone()] {
+            std::fs::write(dir.join("actor.bpk"), b"").unwrap();
+        }
         std::fs::write(run.join("config.toml"), "seed = 7\n").unwrap();
         for dir in [run.join("checkpoints/best"), candidate.clone()] {
             assert_eq!(checkpoint_config(&dir, &None).unwrap().seed, 7, "{}", dir.display());
@@ -687,8 +690,12 @@ mod tests {
         // A shipped policy carries its own.
         std::fs::write(candidate.join("config.toml"), "seed = 9\n").unwrap();
         assert_eq!(checkpoint_config(&candidate, &None).unwrap().seed, 9);
-        std::fs::remove_dir_all(&run).unwrap();
+        // A checkpoint whose run's configuration is gone: where to pass one.
+        std::fs::remove_file(run.join("config.toml")).unwrap();
         let err = format!("{:#}", checkpoint_config(&run.join("checkpoints/best"), &None).unwrap_err());
         assert!(err.contains("pass --config"), "{err}");
+        std::fs::remove_dir_all(&run).unwrap();
+        let err = format!("{:#}", checkpoint_config(&run.join("checkpoints/best"), &None).unwrap_err());
+        assert!(err.contains("there is no checkpoint at"), "{err}");
     }
 }

@@ -40,3 +40,30 @@ fn every_shipped_policy_runs_with_the_command_in_its_from_file_and_gives_the_com
     }
     assert!(checked.len() >= 5, "only {checked:?}");
 }
+
+#[test]
+fn eval_names_what_is_wrong_with_its_checkpoint_or_output_before_it_runs() {
+    let run = std::env::temp_dir().join(format!("quaid-eval-errors-{}", std::process::id()));
+    std::fs::create_dir_all(run.join("checkpoints/empty")).unwrap();
+    std::fs::write(run.join("config.toml"), "seed = 1\n").unwrap();
+    let fails = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_quaid")).args(args).current_dir(ROOT).env("RUST_BACKTRACE", "0").output().unwrap();
+        assert!(!out.status.success() && !String::from_utf8_lossy(&out.stdout).contains("round 0"), "{args:?} ran");
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let path = |p: &str| run.join(p).to_string_lossy().into_owned();
+    // A run folder instead of one of its checkpoints: the checkpoint to pass.
+    let err = fails(&["eval", "--checkpoint", &path("")]);
+    assert!(err.contains("is a run, not a checkpoint") && err.contains("checkpoints/best"), "{err}");
+    // A stopped run has no `selected`: said so, not that a config is missing.
+    let err = fails(&["eval", "--checkpoint", &path("checkpoints/selected")]);
+    assert!(err.contains("no checkpoint at") && err.contains("stopped run has") && !err.contains("config.toml"), "{err}");
+    let err = fails(&["eval", "--checkpoint", &path("checkpoints/empty")]);
+    assert!(err.contains("holds no checkpoint (no actor.bpk)"), "{err}");
+    // An output nobody could write: refused before the evaluation, not after it.
+    let err = fails(&["eval", "--checkpoint", "learner/results/policies/paper-normal", "--json", &path("no/such/folder/eval.json")]);
+    assert!(err.contains("cannot write") && err.contains("does not exist"), "{err}");
+    let err = fails(&["train", "--resume", &path("no-such-run")]);
+    assert!(err.contains("--resume") && err.contains("does not exist"), "{err}");
+    std::fs::remove_dir_all(run).ok();
+}
