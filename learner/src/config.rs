@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use anyhow::{Context, Result, bail, ensure};
-use quaid_models::{Backend, EncoderConfig, Td3Config};
+use quaid_models::{EncoderConfig, Td3Config};
 use quaid_robot::merge_toml;
 use quaid_robot::mqtt::LinkConfig;
 use serde::{Deserialize, Serialize};
@@ -71,19 +71,6 @@ pub struct RunConfig {
     /// (`Environment::mirror`). Not in the paper. The replay buffer then holds
     /// `replay_capacity / 2` steps.
     pub mirror: bool,
-    pub backend: Backend,
-    /// What a training episode does when the robot leaves the platform and is put back.
-    pub after_exit: AfterExit,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum AfterExit {
-    /// The episode ends there (cut short, not terminal).
-    EndEpisode,
-    /// The episode goes on from where the robot was put down, toward the same heading (the
-    /// step across the re-placement is not learned from). Test episodes always end.
-    Continue,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -106,12 +93,6 @@ pub struct HeadingConfig {
     pub switch_after_steps: u64,
     pub start_deg: f64,
     pub over_steps: u64,
-    /// Hindsight headings (not in the paper): in this fraction of the training episodes the
-    /// transitions are stored as they read toward another heading — the episode's own plus
-    /// U(±`hindsight_deg`) — while the policy acts toward the episode's own. The robot's
-    /// experience is the strategy's; what the learner is shown of it has heading errors.
-    pub hindsight_fraction: f64,
-    pub hindsight_deg: f64,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -121,10 +102,6 @@ pub struct ObservationConfig {
     pub distance: bool,
     pub current: bool,
     pub yaw_error: bool,
-    /// 0: the yaw error is observed in rad. > 0: as tanh(error / this), so that an error larger
-    /// than any seen in training (yaw resets only see drift) reads as "a large error", not as an
-    /// extrapolation: not in the paper.
-    pub yaw_error_squash_deg: f64,
     pub yaw_change: bool,
     pub roll: bool,
     pub servo_positions: bool,
@@ -149,8 +126,6 @@ pub struct RewardWeights {
     /// paper's). > 0: the sum of each servo's current above this many amperes — a stall, not a
     /// fast gait.
     pub current_per_servo_a: f64,
-    /// Every reward term is multiplied by this (falls included).
-    pub scale: f64,
     /// Penalty for a fall (an intervention of kind `fell`), which also ends the episode.
     pub fall: f64,
 }
@@ -238,8 +213,6 @@ impl TrainConfig {
         angle("half_width_deg", h.half_width_deg)?;
         angle("sigma_deg", h.sigma_deg)?;
         angle("start_deg", h.start_deg)?;
-        angle("hindsight_deg", h.hindsight_deg)?;
-        ensure!(h.hindsight_fraction.is_finite() && (0.0..=1.0).contains(&h.hindsight_fraction), "heading.hindsight_fraction must be in [0, 1], got {}", h.hindsight_fraction);
         if h.strategy == HeadingStrategy::Curriculum {
             ensure!(h.start_deg <= h.half_width_deg, "heading.start_deg ({}) must not exceed heading.half_width_deg ({})", h.start_deg, h.half_width_deg);
             ensure!(h.over_steps > 0, "heading.over_steps must be at least 1");
@@ -247,7 +220,6 @@ impl TrainConfig {
         ensure!(self.observation.current_threshold_a.is_finite() && self.observation.current_threshold_a >= 0.0, "observation.current_threshold_a must be ≥ 0 A, got {}", self.observation.current_threshold_a);
         let o = &self.observation;
         ensure!(o.clock_hz.is_finite() && o.clock_hz > 0.0 && o.clock_hz <= 10.0, "observation.clock_hz must be in (0, 10] Hz, got {}", o.clock_hz);
-        ensure!(o.yaw_error_squash_deg.is_finite() && (0.0..=180.0).contains(&o.yaw_error_squash_deg), "observation.yaw_error_squash_deg must be in [0, 180]°, got {}", o.yaw_error_squash_deg);
         if ![o.time_since_action, o.distance, o.current, o.yaw_error, o.yaw_change, o.roll, o.servo_positions, o.filtered_action, o.clock].contains(&true) {
             bail!("[observation] switches every part off: the policy would be blind");
         }
@@ -256,7 +228,6 @@ impl TrainConfig {
             ensure!(v.is_finite(), "reward.{name} must be a finite number, got {v}");
         }
         ensure!(w.current_per_servo_a.is_finite() && w.current_per_servo_a >= 0.0, "reward.current_per_servo_a must be ≥ 0 A, got {}", w.current_per_servo_a);
-        ensure!(w.scale.is_finite() && w.scale > 0.0, "reward.scale must be > 0, got {}", w.scale);
         let a = &self.action;
         ensure!(a.range.is_finite() && a.range > 0.0 && a.range <= 1.0, "action.range must be in (0, 1], got {}", a.range);
         ensure!(a.residual.is_finite() && (0.0..=2.0).contains(&a.residual), "action.residual must be in [0, 2], got {}", a.residual);
@@ -308,9 +279,17 @@ mod tests {
     }
 
     #[test]
+    fn the_rust_defaults_are_default_toml() {
+        assert_eq!(TrainConfig::default().td3, quaid_models::Td3Config::default());
+    }
+
+    #[test]
     fn the_shipped_configs_load() {
-        for entry in std::fs::read_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs")).unwrap() {
-            let path = entry.unwrap().path();
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let dirs = ["configs", "configs/ablation", "configs/sensitivity"];
+        let policies = std::fs::read_dir(root.join("results/policies")).unwrap().map(|e| e.unwrap().path());
+        let files = dirs.iter().flat_map(|d| std::fs::read_dir(root.join(d)).unwrap().map(|e| e.unwrap().path())).chain(policies.map(|p| p.join("config.toml")));
+        for path in files {
             // (experiment.toml is the experiment's own format.)
             if path.extension().is_some_and(|e| e == "toml") && !path.ends_with("experiment.toml") {
                 TrainConfig::load(&path).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));

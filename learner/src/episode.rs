@@ -121,17 +121,10 @@ pub(crate) fn run_episode(
     let obs = env.reset(kind)?;
     let mut h = encoder.step(&obs, &encoder.reset());
     let mut state = [obs.as_slice(), &h].concat();
-    // A training episode with a hindsight heading: the learner is shown the transitions as
-    // they read toward it, the encoder run over that view (the policy acts on the real one).
-    let mut shown = env.hindsight().map(|v| {
-        let h = encoder.step(&v.obs, &encoder.reset());
-        let state = [v.obs.as_slice(), &h].concat();
-        (h, state)
-    });
     // Mirror images (`run.mirror`) of what the learner is shown, the encoder run over them.
     let mirror = if agent.mirrors() { Some(env.mirror().ok_or_else(|| anyhow::anyhow!("run.mirror: this environment has no mirror map"))?.clone()) } else { None };
     let mut mirrored = mirror.as_ref().map(|m| {
-        let o = m.obs.apply(env.hindsight().map_or(obs.as_slice(), |v| v.obs.as_slice()));
+        let o = m.obs.apply(&obs);
         let h = encoder.step(&o, &encoder.reset());
         let state = [o.as_slice(), &h].concat();
         (h, state)
@@ -152,38 +145,18 @@ pub(crate) fn run_episode(
         }
         h = encoder.step(&step.obs, &h);
         let next = [step.obs.as_slice(), &h].concat();
-        // The hindsight view advances too: (its state before the step, its reward); its state
-        // after the step is then in `shown`.
-        let view = match (shown.as_mut(), env.hindsight()) {
-            (Some((h_shown, s_shown)), Some(v)) => {
-                *h_shown = encoder.step(&v.obs, h_shown);
-                Some((std::mem::replace(s_shown, [v.obs.as_slice(), h_shown.as_slice()].concat()), v.reward))
-            }
-            _ => None,
-        };
         let mirror_view = match (mirror.as_ref(), mirrored.as_mut()) {
             (Some(m), Some((h_m, s_m))) => {
-                let o = m.obs.apply(env.hindsight().map_or(step.obs.as_slice(), |v| v.obs.as_slice()));
+                let o = m.obs.apply(&step.obs);
                 *h_m = encoder.step(&o, h_m);
                 Some(std::mem::replace(s_m, [o.as_slice(), h_m.as_slice()].concat()))
             }
             _ => None,
         };
-        if !step.replaced {
-            let reward = match (&view, &shown) {
-                (Some((s, r)), Some((_, s2))) => {
-                    agent.learn(s, &action, *r, s2, step.terminal)?;
-                    *r
-                }
-                _ => {
-                    agent.learn(&state, &action, step.reward, &next, step.terminal)?;
-                    step.reward
-                }
-            };
-            // The reward's terms are all symmetric: the mirror image earns the same.
-            if let (Some(m), Some(s), Some((_, s2))) = (&mirror, &mirror_view, &mirrored) {
-                agent.learn_mirrored(s, &m.action(&action), reward, s2, step.terminal)?;
-            }
+        agent.learn(&state, &action, step.reward, &next, step.terminal)?;
+        // The reward's terms are all symmetric: the mirror image earns the same.
+        if let (Some(m), Some(s), Some((_, s2))) = (&mirror, &mirror_view, &mirrored) {
+            agent.learn_mirrored(s, &m.action(&action), step.reward, s2, step.terminal)?;
         }
         if step.terminal {
             break;

@@ -38,7 +38,7 @@ pub struct Evaluation {
 pub fn load_policy(config: &TrainConfig, env: &dyn Environment, checkpoint: &Path) -> Result<(GruEncoder, Actor, Device)> {
     // A damaged checkpoint is caught here; its previous one is used instead, if sound.
     let checkpoint = &crate::checkpoint::verified(checkpoint)?;
-    let device = config.run.backend.device()?;
+    let device = Device::flex();
     let obs_dim = env.obs_dim();
     let encoder = config.encoder.init(obs_dim, config.seed ^ 0x6e7c_0de7, &device);
     let encoder = encoder.load(&checkpoint.join("encoder.bpk")).with_context(|| format!("loading the encoder of {}", checkpoint.display()))?;

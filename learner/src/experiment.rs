@@ -342,7 +342,7 @@ pub fn validate_policy(config: &TrainConfig, checkpoint: &Path, course: &Course,
 pub fn validate_walker(config: &TrainConfig, course: &Course, follow_config: &FollowConfig, max_time_s: f64, seed: u64, frame_every_s: f64) -> Result<Validation> {
     let mut walker = SteeringWalker::new(config)?;
     let mut env = course_env(config, course, seed)?;
-    let device = config.run.backend.device()?;
+    let device = quaid_models::burn::prelude::Device::flex();
     let encoder = config.encoder.init(crate::Environment::obs_dim(&env), 0, &device);
     follow(&mut env, &encoder, &mut walker, course.clone(), follow_config.clone(), max_time_s, frame_every_s)
 }

@@ -124,7 +124,7 @@ pub fn resume(config: &TrainConfig, env: &mut dyn Environment, out: &Path, optio
 
 fn run(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &TrainOptions, resumed: Option<(PathBuf, Progress)>) -> Result<RunSummary> {
     ensure!(!config.run.mirror || env.mirror().is_some(), "run.mirror = true, but this environment has no left-right mirror map");
-    let device = config.run.backend.device()?;
+    let device = quaid_models::burn::prelude::Device::flex();
     let (obs_dim, act_dim, stride) = (env.obs_dim(), env.act_dim(), env.stride_actions());
     let encoder = config.encoder.init(obs_dim, config.seed ^ 0x6e7c_0de7, &device);
     let state_dim = obs_dim + encoder.hidden();

@@ -114,7 +114,7 @@ pub fn follow(env: &mut dyn Environment, encoder: &GruEncoder, agent: &mut dyn A
         }
         let action = agent.act(&state);
         let out = env.step(&action)?;
-        if out.terminal || out.truncated || out.replaced {
+        if out.terminal || out.truncated {
             interventions += 1;
             stopped = Some("the platform intervened (a fall, a stuck robot or the edge): the run was cut there".into());
             break;
@@ -166,7 +166,7 @@ impl SteeringWalker {
         let o = &config.observation;
         ensure!(config.action.mode == ActionMode::Gait, "the steering walker needs action.mode = \"gait\" (it steers by the stride of each side)");
         ensure!(config.action.stride_modulation > 0.0, "the steering walker needs action.stride_modulation > 0");
-        ensure!(o.yaw_error && o.yaw_error_squash_deg == 0.0, "the steering walker needs observation.yaw_error on and yaw_error_squash_deg = 0");
+        ensure!(o.yaw_error, "the steering walker needs observation.yaw_error on");
         let yaw_error_index = [o.time_since_action, o.distance, o.current].iter().filter(|&&on| on).count();
         // Tuned on the twin (tests/tests/train.rs): a saturated turn of ±0.7 in place beats a
         // wider one (±1: it falls; ±1.5 or turning while striding forward: it circles a waypoint).

@@ -14,7 +14,6 @@ use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
 use burn::prelude::*;
 use gemm::{Parallelism, gemm};
 
-use crate::amx::PackedB;
 use crate::{Actor, Critic};
 
 /// A ReLU MLP whose layers are stored one after the other in `params`: for each layer its
@@ -23,22 +22,6 @@ use crate::{Actor, Critic};
 pub(crate) struct FlatMlp {
     dims: Vec<usize>,
     pub(crate) params: Vec<f32>,
-    /// Matmuls with bf16 operands (`crate::amx`) instead of f32.
-    pub(crate) bf16: bool,
-    /// With `bf16` on AMX: each layer's weight packed for the forward product and its transpose
-    /// for the backward one, made by [`FlatMlp::prepare`] inside one update (while the weights
-    /// hold still) and dropped at its end.
-    packed: Vec<(Option<PackedB>, Option<PackedB>)>,
-}
-
-/// Which backward products [`FlatMlp::prepare`] packs the weights for.
-#[derive(Clone, Copy, PartialEq)]
-enum Backward {
-    No,
-    /// Down to the first hidden layer (parameter gradients only).
-    Hidden,
-    /// Down to the input (a gradient at the input too).
-    Input,
 }
 
 /// What a forward pass keeps for the backward one: each layer's input, and the output.
@@ -61,44 +44,6 @@ pub(crate) fn mm_f32(m: usize, n: usize, k: usize, c: &mut [f32], accumulate: bo
 }
 
 impl FlatMlp {
-    #[allow(clippy::too_many_arguments)]
-    fn mm(&self, m: usize, n: usize, k: usize, c: &mut [f32], accumulate: bool, a: &[f32], a_t: bool, b: &[f32], b_t: bool) {
-        // The thin products (a layer of 1 or 8 outputs, a 1-row input) stay in f32: too small
-        // for a tile.
-        if self.bf16 && m >= 16 && n >= 16 && k >= 16 {
-            crate::amx::mm(m, n, k, c, accumulate, a, a_t, b, b_t)
-        } else {
-            mm_f32(m, n, k, c, accumulate, a, a_t, b, b_t)
-        }
-    }
-
-    /// Packs the weights for the bf16 products of the passes to come (nothing without bf16 or
-    /// AMX); the weights must not change until [`FlatMlp::unprepare`].
-    fn prepare(&mut self, backward: Backward) {
-        if !self.bf16 || !crate::amx::available() {
-            return;
-        }
-        let layers: Vec<_> = self.layers().collect();
-        self.packed = layers
-            .into_iter()
-            .enumerate()
-            .map(|(l, (i, o, at))| {
-                let w = &self.params[at..at + i * o];
-                let thick = i >= 16 && o >= 16;
-                let back = match backward {
-                    Backward::No => false,
-                    Backward::Hidden => l > 0,
-                    Backward::Input => true,
-                };
-                (thick.then(|| crate::amx::pack(w, i, o, false)).flatten(), (thick && back).then(|| crate::amx::pack(w, o, i, true)).flatten())
-            })
-            .collect();
-    }
-
-    fn unprepare(&mut self) {
-        self.packed.clear();
-    }
-
     fn layers(&self) -> impl Iterator<Item = (usize, usize, usize)> + '_ {
         // (in, out, offset of the weight)
         self.dims.windows(2).scan(0, |off, w| {
@@ -118,10 +63,7 @@ impl FlatMlp {
             for _ in 0..n {
                 z.extend_from_slice(b);
             }
-            match self.packed.get(l).and_then(|p| p.0.as_ref()) {
-                Some(packed) if n >= 16 => crate::amx::mm_packed(n, &mut z, true, &h, false, packed),
-                _ => self.mm(n, o, i, &mut z, true, &h, false, w, false),
-            }
+            mm_f32(n, o, i, &mut z, true, &h, false, w, false);
             if l < last {
                 for v in &mut z {
                     *v = v.max(0.0);
@@ -140,7 +82,7 @@ impl FlatMlp {
         for (l, &(i, o, at)) in layers.iter().enumerate().rev() {
             let input = &tape.inputs[l];
             if let Some(g) = grads.as_deref_mut() {
-                self.mm(i, o, n, &mut g[at..at + i * o], false, input, true, &d, false);
+                mm_f32(i, o, n, &mut g[at..at + i * o], false, input, true, &d, false);
                 let gb = &mut g[at + i * o..at + i * o + o];
                 gb.copy_from_slice(&d[..o]);
                 for row in d[o..].chunks_exact(o) {
@@ -153,10 +95,7 @@ impl FlatMlp {
                 return Vec::new();
             }
             let mut d_in = vec![0.0; n * i];
-            match self.packed.get(l).and_then(|p| p.1.as_ref()) {
-                Some(packed) if n >= 16 => crate::amx::mm_packed(n, &mut d_in, false, &d, false, packed),
-                _ => self.mm(n, i, o, &mut d_in, false, &d, false, &self.params[at..at + i * o], true),
-            }
+            mm_f32(n, i, o, &mut d_in, false, &d, false, &self.params[at..at + i * o], true);
             if l > 0 {
                 // The input was a ReLU's output: no gradient where it was clipped.
                 for (d, &x) in d_in.iter_mut().zip(input) {
@@ -215,7 +154,7 @@ impl FlatMlp {
     fn new(dims: Vec<usize>, params: Vec<f32>) -> Self {
         let want: usize = dims.windows(2).map(|w| w[0] * w[1] + w[1]).sum();
         assert_eq!(params.len(), want, "an MLP {dims:?} has {want} parameters (weight, bias per layer)");
-        Self { dims, params, bf16: false, packed: Vec::new() }
+        Self { dims, params }
     }
 }
 
@@ -431,14 +370,7 @@ pub(crate) fn update(nets: &mut FusedNets, b: &crate::Batch, noise: &[f32], obs_
     let n = b.len;
     let parallel = parallel && n >= 2;
     let rows = halves(b, noise, obs_dim, act_dim);
-    for net in [&mut nets.actor_target, &mut nets.q1_target, &mut nets.q2_target] {
-        net.prepare(Backward::No);
-    }
-    nets.q1.prepare(Backward::Hidden);
-    nets.q2.prepare(Backward::Hidden);
     let [mut a, p] = both(parallel, |i| nets.critic_part(&rows[i], h));
-    nets.q1.unprepare();
-    nets.q2.unprepare();
     sum_into(&mut a.g1, &p.g1);
     sum_into(&mut a.g2, &p.g2);
     let critic_loss = ((a.sq1 + p.sq1) / n as f64 + (a.sq2 + p.sq2) / n as f64) as f32;
@@ -448,20 +380,13 @@ pub(crate) fn update(nets: &mut FusedNets, b: &crate::Batch, noise: &[f32], obs_
 
     let mut actor_loss = None;
     if actor_step {
-        nets.q1.prepare(Backward::Input);
-        nets.actor.prepare(Backward::Hidden);
         let [(mut g, s0), (g1, s1)] = both(parallel, |i| nets.actor_part(rows[i].obs, rows[i].n, n));
-        nets.q1.unprepare();
-        nets.actor.unprepare();
         sum_into(&mut g, &g1);
         actor_loss = Some(-((s0 + s1) / n as f64) as f32);
         nets.actor_adam.step(&mut [(&mut nets.actor.params, &g)], lrs.0, epsilon);
         polyak(&mut nets.actor_target, &nets.actor, tau);
         polyak(&mut nets.q1_target, &nets.q1, tau);
         polyak(&mut nets.q2_target, &nets.q2, tau);
-    }
-    for net in [&mut nets.actor_target, &mut nets.q1_target, &mut nets.q2_target] {
-        net.unprepare();
     }
     (critic_loss, q_mean, actor_loss)
 }

@@ -6,7 +6,6 @@
 //! network initialisation happens under a process-wide lock after seeding the device, so the
 //! same seed gives the same networks and the same updates even when tests run in parallel.
 
-pub mod amx;
 pub mod encoder;
 mod fused;
 pub mod nets;
@@ -17,42 +16,15 @@ use std::sync::Mutex;
 
 pub use burn;
 use burn::prelude::*;
-use serde::{Deserialize, Serialize};
 
 pub use encoder::{EncoderConfig, GruEncoder};
 pub use nets::{Actor, ActorConfig, Critic, CriticConfig};
 pub use td3::{Batch, Td3, Td3Config, UpdatePath, UpdateStats};
 
-/// burn's CPU backends. Flex is burn 0.22's recommended one (and the fastest here, see
-/// BENCHMARKS.md); NdArray stays selectable when built with the `ndarray` feature.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Backend {
-    #[default]
-    Flex,
-    Ndarray,
-}
-
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
-    #[error("backend `ndarray` was not compiled in: rebuild with `--features quaid-models/ndarray`")]
-    BackendMissing,
     #[error("{path}: {msg}")]
     Record { path: String, msg: String },
-}
-
-impl Backend {
-    /// The plain (non-autodiff) device of this backend.
-    pub fn device(self) -> Result<Device, ModelError> {
-        match self {
-            Backend::Flex => Ok(Device::flex()),
-            #[cfg(feature = "ndarray")]
-            #[allow(deprecated)]
-            Backend::Ndarray => Ok(Device::ndarray()),
-            #[cfg(not(feature = "ndarray"))]
-            Backend::Ndarray => Err(ModelError::BackendMissing),
-        }
-    }
 }
 
 /// Builds modules from the device's random generator right after seeding it, with no other

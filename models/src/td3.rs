@@ -38,39 +38,32 @@ pub struct Td3Config {
     pub policy_delay: usize,
     /// Adam's ε (PyTorch's default 1e-8; burn's is 1e-5).
     pub adam_epsilon: f32,
-    /// "fused": the hand-fused update over both cores (`crate::fused`); "burn": burn's autodiff
-    /// and optimizer on one core (the reference; the fused one computes the same within 1e-5).
+    /// "fused": the hand-fused update (`crate::fused`); "burn": burn's autodiff and optimizer on
+    /// one core (the reference; the fused one computes the same within 1e-5).
     #[serde(default)]
     pub update: UpdatePath,
+    /// Threads of the fused update: 1 or 2 (it splits each batch in two fixed halves, so both
+    /// give the same numbers; 2 uses the second core).
+    #[serde(default = "two")]
+    pub threads: usize,
+}
+
+fn two() -> usize {
+    2
 }
 
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum UpdatePath {
-    #[default]
     Burn,
+    #[default]
     Fused,
-    /// The fused update on one thread (for measuring what the second core adds).
-    FusedOneThread,
-    /// The fused update with its matmuls' operands in bf16, on AMX where the CPU has it
-    /// (`crate::amx`; f32 accumulation): not the reference's numbers — tested to learn as well.
-    /// On one thread: both vCPUs here share one tile unit, and a second thread ran slower.
-    FusedBf16,
-}
-
-impl UpdatePath {
-    fn bf16(self) -> bool {
-        self == UpdatePath::FusedBf16
-    }
-    fn two_threads(self) -> bool {
-        self == UpdatePath::Fused
-    }
 }
 
 impl Default for Td3Config {
     fn default() -> Self {
         Self {
-            hidden: vec![256, 256],
+            hidden: vec![128, 128],
             batch_size: 256,
             gamma: 0.99,
             tau: 0.005,
@@ -80,7 +73,8 @@ impl Default for Td3Config {
             noise_clip: 0.5,
             policy_delay: 2,
             adam_epsilon: 1e-8,
-            update: UpdatePath::Burn,
+            update: UpdatePath::Fused,
+            threads: 2,
         }
     }
 }
@@ -94,6 +88,9 @@ impl Td3Config {
         }
         if self.batch_size == 0 {
             return Err("td3.batch_size must be at least 1".into());
+        }
+        if !(1..=2).contains(&self.threads) {
+            return Err(format!("td3.threads must be 1 or 2 (the fused update splits each batch in two halves), got {}", self.threads));
         }
         if !(self.gamma >= 0.0 && self.gamma < 1.0) {
             return Err(format!("td3.gamma must be in [0, 1), got {}", self.gamma));
@@ -185,7 +182,7 @@ impl Td3 {
         );
         let adam = AdamConfig::new().with_epsilon(config.adam_epsilon);
         let nets = Nets { actor_target: actor.valid(), critic_target: critic.valid(), actor, critic };
-        let fused = (config.update != UpdatePath::Burn).then(|| fused_from(&nets, obs_dim, act_dim, &config.hidden, config.update.bf16()));
+        let fused = (config.update != UpdatePath::Burn).then(|| fused_from(&nets, obs_dim, act_dim, &config.hidden));
         Self {
             fused,
             policy: nets.actor.valid(),
@@ -316,7 +313,7 @@ impl Td3 {
             c.adam_epsilon,
             c.tau as f32,
             actor_step,
-            c.update.two_threads(),
+            c.threads == 2,
         );
         if actor_step {
             self.policy = fused::actor_into(self.policy.clone(), &nets.actor);
@@ -354,7 +351,7 @@ impl Td3 {
         self.policy = loaded.actor.valid();
         if self.fused.is_some() {
             // (The optimizers' moments are not in these files: they start afresh, as burn's do.)
-            self.fused = Some(fused_from(&loaded, self.obs_dim, self.act_dim, &self.config.hidden, self.config.update.bf16()));
+            self.fused = Some(fused_from(&loaded, self.obs_dim, self.act_dim, &self.config.hidden));
         }
         self.nets = Some(loaded);
         Ok(())
@@ -416,12 +413,12 @@ impl Td3 {
     }
 }
 
-fn fused_from(nets: &Nets, obs_dim: usize, act_dim: usize, hidden: &[usize], bf16: bool) -> FusedNets {
+fn fused_from(nets: &Nets, obs_dim: usize, act_dim: usize, hidden: &[usize]) -> FusedNets {
     let dims = |d_in: usize, d_out: usize| [&[d_in][..], hidden, &[d_out]].concat();
     let (q1, q2) = fused::critic_from(&nets.critic, dims(obs_dim + act_dim, 1));
     let (q1_target, q2_target) = fused::critic_from(&nets.critic_target, dims(obs_dim + act_dim, 1));
     let actor = fused::actor_from(&nets.actor, dims(obs_dim, act_dim));
-    let mut nets = FusedNets {
+    FusedNets {
         actor_adam: fused::Adam::new(actor.params.len()),
         critic_adam: fused::Adam::new(q1.params.len() + q2.params.len()),
         actor,
@@ -430,11 +427,7 @@ fn fused_from(nets: &Nets, obs_dim: usize, act_dim: usize, hidden: &[usize], bf1
         actor_target: fused::actor_from(&nets.actor_target, dims(obs_dim, act_dim)),
         q1_target,
         q2_target,
-    };
-    for net in [&mut nets.actor, &mut nets.q1, &mut nets.q2, &mut nets.actor_target, &mut nets.q1_target, &mut nets.q2_target] {
-        net.bf16 = bf16;
     }
-    nets
 }
 
 /// Loads only the actor a [`Td3::save`] wrote (what running a policy needs: a shipped policy
@@ -470,7 +463,7 @@ mod tests {
     const ACT: usize = 2;
 
     fn small() -> Td3Config {
-        Td3Config { hidden: vec![32, 32], batch_size: 16, ..Td3Config::default() }
+        Td3Config { hidden: vec![32, 32], batch_size: 16, update: UpdatePath::Burn, ..Td3Config::default() }
     }
 
     fn batch(n: usize, salt: f32) -> Batch {
@@ -550,10 +543,10 @@ mod tests {
         // A fixed batch, 4 updates (two with the actor step), every network compared. Adam's ε is
         // raised from 1e-8: with it, a gradient that rounds to ±1e-9 on either path moves its
         // weight by ±lr, which is the optimizer's arithmetic, not the update's.
-        for path in [UpdatePath::Fused, UpdatePath::FusedOneThread] {
-            let config = Td3Config { hidden: vec![64, 48], batch_size: 64, adam_epsilon: 1e-4, ..Td3Config::default() };
+        for path in [2, 1] {
+            let config = Td3Config { hidden: vec![64, 48], batch_size: 64, adam_epsilon: 1e-4, update: UpdatePath::Burn, ..Td3Config::default() };
             let mut reference = Td3::new(config.clone(), OBS, ACT, 9, &Device::flex());
-            let mut fused = Td3::new(Td3Config { update: path, ..config }, OBS, ACT, 9, &Device::flex());
+            let mut fused = Td3::new(Td3Config { update: UpdatePath::Fused, threads: path, ..config }, OBS, ACT, 9, &Device::flex());
             assert_eq!(flat_params(&reference.critic()), flat_params(&fused.critic()), "{path:?}: the same networks to start with");
             for k in 0..4 {
                 let b = batch(64, k as f32);
@@ -576,37 +569,6 @@ mod tests {
                 assert!(max_diff(&reference.act(&[0.2; OBS]), &fused.act(&[0.2; OBS])) <= 1e-5);
             }
         }
-    }
-
-    /// The bf16 update is not the reference's arithmetic (≈ 3 digits per product): over 4 updates
-    /// of a fixed batch its losses stay within 1 % of the f32 fused update's and its parameter
-    /// steps point the same way (cosine > 0.98; 0.992 measured); it repeats bit for bit.
-    #[test]
-    fn the_bf16_update_follows_the_f32_one_and_repeats_exactly() {
-        let config = Td3Config { hidden: vec![64, 48], batch_size: 64, adam_epsilon: 1e-4, ..Td3Config::default() };
-        let run = |update: UpdatePath| {
-            let mut td3 = Td3::new(Td3Config { update, ..config.clone() }, OBS, ACT, 9, &Device::flex());
-            let start = [flat_params(&td3.actor()), flat_params(&td3.critic())].concat();
-            let stats: Vec<UpdateStats> = (0..4).map(|k| td3.update(&batch(64, k as f32))).collect();
-            let end = [flat_params(&td3.actor()), flat_params(&td3.critic())].concat();
-            (stats, start, end)
-        };
-        let (f32_stats, start, f32_end) = run(UpdatePath::Fused);
-        let (bf_stats, bf_start, bf_end) = run(UpdatePath::FusedBf16);
-        assert_eq!(start, bf_start);
-        for (k, (a, b)) in f32_stats.iter().zip(&bf_stats).enumerate() {
-            assert!((a.critic_loss - b.critic_loss).abs() <= 1e-2 * a.critic_loss.abs().max(1.0), "update {k}: {a:?} vs {b:?}");
-            assert!((a.q_mean - b.q_mean).abs() <= 1e-2 * a.q_mean.abs().max(1.0), "update {k}: {a:?} vs {b:?}");
-        }
-        let step = |end: &[f32]| end.iter().zip(&start).map(|(e, s)| f64::from(e - s)).collect::<Vec<f64>>();
-        let (x, y) = (step(&f32_end), step(&bf_end));
-        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(a, b)| a * b).sum::<f64>();
-        let cosine = dot(&x, &y) / (dot(&x, &x) * dot(&y, &y)).sqrt();
-        assert!(cosine > 0.98, "the bf16 steps point elsewhere: cosine {cosine}");
-        let (again, _, again_end) = run(UpdatePath::FusedBf16);
-        let losses = |s: &[UpdateStats]| s.iter().map(|s| s.critic_loss.to_bits()).collect::<Vec<u32>>();
-        assert_eq!((losses(&again), &again_end), (losses(&bf_stats), &bf_end), "bit for bit");
-        eprintln!("bf16 on AMX: {}; cosine of the steps {cosine:.5}", crate::amx::available());
     }
 
     #[test]

@@ -51,7 +51,7 @@ impl Environment for Reach {
             *x = (*x + 0.1 * a).clamp(-1.0, 1.0);
         }
         let d = self.x[0].hypot(self.x[1]);
-        Ok(Step { obs: self.x.to_vec(), reward: -d, terminal: false, truncated: false, replaced: false, metrics: vec![d as f64] })
+        Ok(Step { obs: self.x.to_vec(), reward: -d, terminal: false, truncated: false, metrics: vec![d as f64] })
     }
 }
 
@@ -155,26 +155,6 @@ fn r_td3_learns_to_reach_a_point() {
     std::fs::remove_dir_all(out).ok();
 }
 
-/// The bf16 update (`td3.update = "fused_bf16"`, on AMX where the CPU has it) learns the same
-/// task within the same budget as the f32 one; its runs repeat exactly.
-#[test]
-fn r_td3_with_the_bf16_update_learns_to_reach_a_point_too() {
-    let run = |name: &str, update: &str| {
-        let config = config(&format!("{SMALL}update = \"{update}\"\n"));
-        let out = out_dir(name);
-        let mut env = Reach { x: [0.0; 2], rng: 0x1234_5678 };
-        let summary = train(&config, &mut env, &out, &TrainOptions { steps: Some(3000), ..Default::default() }).unwrap();
-        let tests = std::fs::read_to_string(out.join("tests.csv")).unwrap();
-        std::fs::remove_dir_all(out).ok();
-        (summary.best.unwrap().mean_return, tests)
-    };
-    let (f32_best, _) = run("reach-f32", "fused");
-    let (bf16_best, tests) = run("reach-bf16", "fused_bf16");
-    assert!(bf16_best > -5.0, "the bf16 update did not learn the reaching task in 3000 steps: best {bf16_best:.2} (f32: {f32_best:.2}), {tests}");
-    assert!((bf16_best - f32_best).abs() < 2.0, "bf16 best {bf16_best:.2} vs f32 {f32_best:.2}");
-    assert_eq!(run("reach-bf16-again", "fused_bf16").1, tests, "bit for bit");
-}
-
 const TWIN_SHORT: &str = r#"
 [run]
 episodes = 4
@@ -254,28 +234,20 @@ fn a_short_run_on_the_twin_writes_logs_and_checkpoints_and_repeats_exactly() {
 }
 
 #[test]
-fn leaving_the_platform_ends_an_episode_or_it_goes_on_after_the_robot_is_put_back() {
+fn leaving_the_platform_ends_the_episode_there() {
     // A platform so small that the warm-up's flailing leaves it within an episode.
     let small = "[twin.platform]\nsize_x_m = 0.5\nsize_y_m = 0.5\nreset_margin_m = 0.1\nreset_yaw = \"random\"\n";
-    let rows = |after_exit: &str, name: &str| {
-        let config = config(&format!("{}\n{small}", TWIN_SHORT.replace("[run]\n", &format!("[run]\nafter_exit = \"{after_exit}\"\n"))));
-        let (out, _) = twin_run(&config, name);
-        let episodes = std::fs::read_to_string(out.join("episodes.csv")).unwrap();
-        std::fs::remove_dir_all(out).ok();
-        // (kind, steps, exits)
-        episodes.lines().skip(1).map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            (f[0].to_owned(), f[3].parse::<usize>().unwrap(), f[16].parse::<f64>().unwrap())
-        }).collect::<Vec<_>>()
-    };
-    let ended = rows("end_episode", "exit-end");
+    let config = config(&format!("{TWIN_SHORT}\n{small}"));
+    let (out, _) = twin_run(&config, "exit-end");
+    let episodes = std::fs::read_to_string(out.join("episodes.csv")).unwrap();
+    std::fs::remove_dir_all(out).ok();
+    // (kind, steps, exits)
+    let ended: Vec<_> = episodes.lines().skip(1).map(|l| {
+        let f: Vec<&str> = l.split(',').collect();
+        (f[0].to_owned(), f[3].parse::<usize>().unwrap(), f[16].parse::<f64>().unwrap())
+    }).collect();
     assert!(ended.iter().any(|r| r.0 == "train" && r.2 > 0.0), "the robot never left the small platform: {ended:?}");
-    assert!(ended.iter().filter(|r| r.0 == "train" && r.2 > 0.0).all(|r| r.1 < 50 && r.2 == 1.0), "{ended:?}");
-    let went_on = rows("continue", "exit-continue");
-    let long = went_on.iter().filter(|r| r.0 == "train" && r.2 > 0.0 && r.1 == 50).count();
-    assert!(long > 0, "no training episode went on past an exit: {went_on:?}");
-    // Test episodes end at the edge either way.
-    assert!(went_on.iter().filter(|r| r.0 == "test" && r.2 > 0.0).all(|r| r.2 == 1.0), "{went_on:?}");
+    assert!(ended.iter().filter(|r| r.2 > 0.0).all(|r| r.1 < 50 && r.2 == 1.0), "{ended:?}");
 }
 
 #[test]
@@ -305,7 +277,7 @@ fn two_robot_loops_feed_one_learner_service_and_both_follow_its_policy() {
     use quaid_models::Td3;
     let mut config = config(SMALL);
     config.run.warmup_steps = 300;
-    let device = config.run.backend.device().unwrap();
+    let device = quaid_models::burn::prelude::Device::flex();
     let td3 = Td3::new(config.td3.clone(), 2, 2, 7, &device);
     let mut service = LearnerService::start(td3, Replay::new(10_000, 2, 2), 7, Box::new(std::io::sink()), config.clone());
     // Each loop: its own "robot" (the reaching task), sender and policy view; explores with
@@ -749,55 +721,6 @@ fn a_non_finite_reward_or_observation_stops_the_run_before_it_is_stored() {
         assert!(action.iter().all(|a| a.is_finite()), "{action:?}");
         std::fs::remove_dir_all(out).ok();
     }
-}
-
-/// Hindsight headings: with an offset of 0 the transitions stored are the episode's own, bit for
-/// bit (the same run as without); with U(±45°) the policy still acts on the episode's own view,
-/// the learner is shown the same poses read toward the other heading — its yaw error off by the
-/// episode's offset at every step, everything that does not depend on the heading the same.
-#[test]
-fn hindsight_headings_show_the_learner_the_same_steps_toward_another_heading() {
-    let with = |fraction: f64, deg: f64| config(&TWIN_SHORT.replace("[encoder]", &format!("[heading]\nhindsight_fraction = {fraction}\nhindsight_deg = {deg}\n[encoder]")));
-    let (off, _) = twin_run(&config(TWIN_SHORT), "hindsight-off");
-    let (zero, _) = twin_run(&with(1.0, 0.0), "hindsight-zero");
-    for f in ["updates.csv", "episodes.csv", "tests.csv"] {
-        assert_eq!(std::fs::read_to_string(off.join(f)).unwrap(), std::fs::read_to_string(zero.join(f)).unwrap(), "{f}");
-    }
-    let (shifted, _) = twin_run(&with(1.0, 45.0), "hindsight-45");
-    assert_ne!(std::fs::read_to_string(off.join("updates.csv")).unwrap(), std::fs::read_to_string(shifted.join("updates.csv")).unwrap());
-    let train_rows = |d: &PathBuf| std::fs::read_to_string(d.join("episodes.csv")).unwrap().lines().filter(|l| l.starts_with("train")).take(2).map(String::from).collect::<Vec<_>>();
-    assert_eq!(train_rows(&off), train_rows(&shifted), "the warm-up's episodes (random actions) are what the robot did, whatever the learner is shown");
-    for d in [off, zero, shifted] {
-        std::fs::remove_dir_all(d).ok();
-    }
-
-    let config = with(1.0, 45.0);
-    let link = open_link(&config.link, seeded_twin(&config)).unwrap();
-    let mut env = RobotEnv::new(link, &config, &quaid_learner::twin::robot_config(&config).unwrap(), Duration::from_secs(2)).unwrap();
-    // The default observation: time, Δd along the heading, current, yaw error, Δ|yaw error|, roll, …
-    let (distance, yaw_error, yaw_change) = (1, 3, 4);
-    let obs = env.reset(EpisodeKind::Train { steps: 0 }).unwrap();
-    let shown = env.hindsight().expect("a hindsight view in a training episode").clone();
-    let wrap = |a: f32| quaid_learner::env::wrap(f64::from(a)) as f32;
-    let offset = wrap(shown.obs[yaw_error] - obs[yaw_error]);
-    assert!(offset.abs() > 1e-3 && offset.abs() <= 45f32.to_radians() + 1e-6, "offset {offset}");
-    let mut moved = 0.0;
-    for k in 0..40 {
-        let action: Vec<f32> = (0..env.act_dim()).map(|i| ((k * 7 + i) as f32 * 0.37).sin()).collect();
-        let step = env.step(&action).unwrap();
-        let shown = env.hindsight().unwrap();
-        assert!((wrap(shown.obs[yaw_error] - step.obs[yaw_error]) - offset).abs() < 1e-4, "step {k}: the offset moved");
-        for i in (0..obs.len()).filter(|i| ![distance, yaw_error, yaw_change].contains(i)) {
-            assert_eq!(shown.obs[i].to_bits(), step.obs[i].to_bits(), "step {k}: part {i} does not depend on the heading");
-        }
-        moved += (shown.obs[distance] - step.obs[distance]).abs();
-        if step.truncated || step.terminal {
-            break;
-        }
-    }
-    assert!(moved > 0.0, "Δd along the other heading is another number");
-    env.reset(EpisodeKind::Test { offset_rad: 0.0 }).unwrap();
-    assert!(env.hindsight().is_none(), "test episodes are shown as they are");
 }
 
 /// The twin without noise or jitter, direct actions unfiltered at full range: an action is the

@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Result, bail, ensure};
 use quaid_robot::{Gait, Inbound, InterventionKind, Link, LinkError, MocapPose, NUM_SERVOS, RobotConfig, ServoCommand};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 mod action;
@@ -29,7 +29,7 @@ use reward::{CM_PER_M, StepMeasures, metric_row};
 pub use reward::{ROBOT_METRICS, RewardTerms};
 
 use crate::LearnerError;
-use crate::config::{ActionConfig, ActionMode, AfterExit, ObservationConfig, RewardWeights, TrainConfig};
+use crate::config::{ActionConfig, ActionMode, ObservationConfig, RewardWeights, TrainConfig};
 use crate::heading::HeadingReset;
 
 /// How often a wait for a silent robot says so.
@@ -60,19 +60,8 @@ pub struct Step {
     /// The episode cannot go on (e.g. an intervention moved the robot); the transition that led
     /// here must not be learned from.
     pub truncated: bool,
-    /// The robot was put back and the episode goes on: the transition that led here must not
-    /// be learned from, the next one starts from `obs`.
-    pub replaced: bool,
     /// One value per `Environment::metrics` entry.
     pub metrics: Vec<f64>,
-}
-
-/// The last reset's or step's observation and reward as they read toward the episode's
-/// hindsight heading (`heading.hindsight_fraction`): what the learner stores instead.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Hindsight {
-    pub obs: Vec<f32>,
-    pub reward: f32,
 }
 
 /// A continuous-control task as the trainer sees it.
@@ -87,11 +76,6 @@ pub trait Environment {
     fn step(&mut self, action: &[f32]) -> Result<Step>;
     /// The heading offset from the yaw that the last reset drew, radians (logged per episode).
     fn heading_offset_rad(&self) -> Option<f64> {
-        None
-    }
-    /// The last reset's or step's view toward a hindsight heading, in a training episode that
-    /// drew one: the transitions are then stored as they read there.
-    fn hindsight(&self) -> Option<&Hindsight> {
         None
     }
     /// The left-right mirror map of observations and actions, where the environment has one:
@@ -140,15 +124,9 @@ pub struct RobotEnv {
     /// The reference gait (gait mode only).
     gait: Option<Gait>,
     heading_reset: HeadingReset,
-    after_exit: AfterExit,
     timeout: Duration,
     /// Everything that changes as it runs, saved and loaded whole ([`Environment::save_state`]).
     state: EnvState,
-    /// `heading.hindsight_fraction`, `heading.hindsight_deg` (radians).
-    hindsight_fraction: f64,
-    hindsight_rad: f64,
-    /// The last reset's or step's view toward the hindsight heading.
-    hindsight: Option<Hindsight>,
     /// The left-right mirror map.
     mirror: Mirror,
     /// How long an outage is ridden out (`link.outage_limit_s`).
@@ -211,10 +189,6 @@ struct EnvState {
     heading_offset: f64,
     last: Option<Sample>,
     counters: EnvCounters,
-    /// The running training episode's hindsight heading, if it drew one, and the stream it is
-    /// drawn from (its own: the other streams are the same with hindsight on or off).
-    hindsight_heading: Option<f64>,
-    hindsight_rng: ChaCha8Rng,
 }
 
 /// [`Environment::save_state`]'s bytes: the state, the heading strategy's episode count and the
@@ -242,7 +216,6 @@ impl RobotEnv {
             action_cfg: config.action.clone(),
             gait,
             heading_reset: HeadingReset::new(config.heading.clone()),
-            after_exit: config.run.after_exit,
             timeout,
             state: EnvState {
                 phase: 0.0,
@@ -257,12 +230,7 @@ impl RobotEnv {
                 heading_offset: 0.0,
                 last: None,
                 counters: EnvCounters::default(),
-                hindsight_heading: None,
-                hindsight_rng: ChaCha8Rng::seed_from_u64(config.seed ^ 0x41d5_1647),
             },
-            hindsight_fraction: config.heading.hindsight_fraction,
-            hindsight_rad: config.heading.hindsight_deg.to_radians(),
-            hindsight: None,
             mirror: Mirror::new(robot, &config.observation, config.action.mode, config.action.range),
             outage_limit: config.link.outage_limit(),
             robot_name: if config.link.robot.is_empty() { "the robot".into() } else { format!("robot `{}`", config.link.robot) },
@@ -394,10 +362,6 @@ impl Environment for RobotEnv {
         Some(self.state.heading_offset)
     }
 
-    fn hindsight(&self) -> Option<&Hindsight> {
-        self.hindsight.as_ref()
-    }
-
     fn mirror(&self) -> Option<&Mirror> {
         Some(&self.mirror)
     }
@@ -454,22 +418,12 @@ impl Environment for RobotEnv {
             EpisodeKind::Test { offset_rad } => offset_rad,
         };
         self.state.heading = wrap(now.yaw + self.state.heading_offset);
-        self.state.hindsight_heading = None;
-        if self.state.training && self.hindsight_fraction > 0.0 {
-            let rng = &mut self.state.hindsight_rng;
-            let (u, v): (f64, f64) = (rng.random(), rng.random_range(-1.0..=1.0));
-            // (Not wrapped: the observation and reward take any angle, and an offset of 0 gives
-            // the episode's own heading to the bit.)
-            self.state.hindsight_heading = (u < self.hindsight_fraction).then_some(self.state.heading + v * self.hindsight_rad);
-        }
         let prev = self.state.last.unwrap_or(now);
         self.state.last = Some(now);
         let current = self.current_above_threshold(&inbound.telemetry.current_a);
         // Δd and Δyaw are measured within the episode: they start at zero.
         let start = Sample { t_us: prev.t_us, ..now };
-        let obs = self.observe(self.state.heading, &now, &start, &inbound.telemetry.positions, current);
-        self.hindsight = self.state.hindsight_heading.map(|h| Hindsight { obs: self.observe(h, &now, &start, &inbound.telemetry.positions, current), reward: 0.0 });
-        Ok(obs)
+        Ok(self.observe(self.state.heading, &now, &start, &inbound.telemetry.positions, current))
     }
 
     fn step(&mut self, action: &[f32]) -> Result<Step> {
@@ -505,16 +459,14 @@ impl RobotEnv {
             // The link was down: nothing across the gap is real. The episode ends here, the
             // transition into it is not learned from (its earlier ones were).
             self.state.last = Some(now);
-            self.hindsight = None;
             let obs = self.observe(self.state.heading, &now, &Sample { t_us: now.t_us, ..now }, &inbound.telemetry.positions, 0.0);
             let measures = StepMeasures { outages: 1.0, ..Default::default() };
-            return Ok(Step { obs, reward: 0.0, terminal: false, truncated: true, replaced: false, metrics: metric_row(&RewardTerms::default(), &measures) });
+            return Ok(Step { obs, reward: 0.0, terminal: false, truncated: true, metrics: metric_row(&RewardTerms::default(), &measures) });
         }
         let prev = self.state.last.replace(now).expect("reset before step");
         self.state.last_dt_s = now.t_us.saturating_sub(prev.t_us) as f64 / 1e6;
         let current = self.current_above_threshold(&inbound.telemetry.current_a);
         let obs = self.observe(self.state.heading, &now, &prev, &inbound.telemetry.positions, current);
-        self.hindsight = self.state.hindsight_heading.map(|h| Hindsight { obs: self.observe(h, &now, &prev, &inbound.telemetry.positions, current), reward: 0.0 });
         let w = &self.weights;
         let err = wrap(now.yaw - self.state.heading).abs();
         if !inbound.events.is_empty() {
@@ -531,21 +483,12 @@ impl RobotEnv {
                 ..Default::default()
             };
             let fell = measures.falls > 0.0;
-            let terms = RewardTerms { fall: if fell { -w.scale * w.fall } else { 0.0 }, ..Default::default() };
-            // Put back inside after leaving the platform: a training episode may go on.
-            let replaced = self.state.training && self.after_exit == AfterExit::Continue && measures.exits as usize == inbound.events.len();
-            if let Some(h) = &mut self.hindsight {
-                h.reward = terms.total() as f32;
-            }
-            return Ok(Step { obs, reward: terms.total() as f32, terminal: fell, truncated: !fell && !replaced, replaced, metrics: metric_row(&terms, &measures) });
+            let terms = RewardTerms { fall: if fell { -w.fall } else { 0.0 }, ..Default::default() };
+            return Ok(Step { obs, reward: terms.total() as f32, terminal: fell, truncated: !fell, metrics: metric_row(&terms, &measures) });
         }
         let (terms, d) = self.terms(self.state.heading, &now, &prev, &inbound.telemetry.current_a);
-        if let Some(h) = self.state.hindsight_heading {
-            let reward = self.terms(h, &now, &prev, &inbound.telemetry.current_a).0.total() as f32;
-            self.hindsight.as_mut().expect("a hindsight view").reward = reward;
-        }
         let measures = StepMeasures { distance_m: d, yaw_error_abs_rad: err, ..Default::default() };
-        Ok(Step { obs, reward: terms.total() as f32, terminal: false, truncated: false, replaced: false, metrics: metric_row(&terms, &measures) })
+        Ok(Step { obs, reward: terms.total() as f32, terminal: false, truncated: false, metrics: metric_row(&terms, &measures) })
     }
 }
 
@@ -557,13 +500,12 @@ impl RobotEnv {
         let err = wrap(now.yaw - heading).abs();
         let d = along(now, prev, heading);
         let dyaw = wrap(prev.yaw - heading).abs() - err;
-        let k = w.scale;
         let terms = RewardTerms {
-            distance: k * w.distance * d * CM_PER_M,
-            yaw_change: k * w.yaw_change * dyaw,
-            yaw: -k * w.yaw * err,
-            roll: -k * w.roll * now.roll.abs(),
-            current: -k * w.current * self.current_penalised(current_a),
+            distance: w.distance * d * CM_PER_M,
+            yaw_change: w.yaw_change * dyaw,
+            yaw: -w.yaw * err,
+            roll: -w.roll * now.roll.abs(),
+            current: -w.current * self.current_penalised(current_a),
             fall: 0.0,
         };
         (terms, d)

@@ -18,7 +18,7 @@ impl RobotEnv {
             + if o.clock { 2 } else { 0 }
     }
 
-    /// The observation toward `heading` (the episode's, or a hindsight one).
+    /// The observation toward `heading`.
     pub(super) fn observe(&self, heading: f64, now: &Sample, prev: &Sample, positions: &[f32; NUM_SERVOS], current: f64) -> Vec<f32> {
         let o = &self.obs_cfg;
         let mut obs = Vec::with_capacity(6 + NUM_SERVOS);
@@ -34,8 +34,7 @@ impl RobotEnv {
             obs.push(current as f32);
         }
         if o.yaw_error {
-            let squash = o.yaw_error_squash_deg.to_radians();
-            obs.push(if squash > 0.0 { (err / squash).tanh() } else { err } as f32);
+            obs.push(err as f32);
         }
         if o.yaw_change {
             obs.push((prev_err.abs() - err.abs()) as f32);
