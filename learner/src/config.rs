@@ -73,26 +73,101 @@ pub struct RunConfig {
     pub mirror: bool,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum HeadingStrategy {
+/// How the target heading is set at each episode reset (`[heading] strategy`), each strategy
+/// with only its own parameters (left out: the paper's π/4, and the switch or widening at half
+/// of the paper's 300k-step budget).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "strategy", rename_all = "snake_case", deny_unknown_fields)]
+pub enum HeadingConfig {
+    /// The current yaw: just walk forward.
     Yaw,
-    Uniform,
-    Normal,
-    UniformThenNormal,
-    Curriculum,
-    Alternating,
+    /// yaw + U(−half_width_deg, +half_width_deg).
+    Uniform {
+        #[serde(default = "quarter_turn")]
+        half_width_deg: f64,
+    },
+    /// yaw + N(0, sigma_deg).
+    Normal {
+        #[serde(default = "quarter_turn")]
+        sigma_deg: f64,
+    },
+    /// Uniform until `switch_after_steps` training steps, then normal.
+    UniformThenNormal {
+        #[serde(default = "quarter_turn")]
+        half_width_deg: f64,
+        #[serde(default = "quarter_turn")]
+        sigma_deg: f64,
+        #[serde(default = "half_budget")]
+        switch_after_steps: u64,
+    },
+    /// Uniform, its half width growing linearly from `start_deg` to `half_width_deg` over
+    /// `over_steps` training steps.
+    Curriculum {
+        #[serde(default)]
+        start_deg: f64,
+        #[serde(default = "quarter_turn")]
+        half_width_deg: f64,
+        #[serde(default = "half_budget")]
+        over_steps: u64,
+    },
+    /// Yaw and uniform resets, episode by episode.
+    Alternating {
+        #[serde(default = "quarter_turn")]
+        half_width_deg: f64,
+    },
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct HeadingConfig {
-    pub strategy: HeadingStrategy,
-    pub half_width_deg: f64,
-    pub sigma_deg: f64,
-    pub switch_after_steps: u64,
-    pub start_deg: f64,
-    pub over_steps: u64,
+fn quarter_turn() -> f64 {
+    45.0
+}
+
+fn half_budget() -> u64 {
+    150_000
+}
+
+impl HeadingConfig {
+    /// The strategy's name, as `[heading] strategy` spells it.
+    pub fn name(&self) -> &'static str {
+        match self {
+            HeadingConfig::Yaw => "yaw",
+            HeadingConfig::Uniform { .. } => "uniform",
+            HeadingConfig::Normal { .. } => "normal",
+            HeadingConfig::UniformThenNormal { .. } => "uniform_then_normal",
+            HeadingConfig::Curriculum { .. } => "curriculum",
+            HeadingConfig::Alternating { .. } => "alternating",
+        }
+    }
+
+    fn validate(&self) -> Result<()> {
+        let angle = |name: &str, v: f64| {
+            ensure!(v.is_finite() && (0.0..=180.0).contains(&v), "heading.{name} must be in [0, 180] degrees, got {v}");
+            Ok(())
+        };
+        match *self {
+            HeadingConfig::Yaw => Ok(()),
+            HeadingConfig::Uniform { half_width_deg } | HeadingConfig::Alternating { half_width_deg } => angle("half_width_deg", half_width_deg),
+            HeadingConfig::Normal { sigma_deg } => angle("sigma_deg", sigma_deg),
+            HeadingConfig::UniformThenNormal { half_width_deg, sigma_deg, .. } => angle("half_width_deg", half_width_deg).and(angle("sigma_deg", sigma_deg)),
+            HeadingConfig::Curriculum { start_deg, half_width_deg, over_steps } => {
+                angle("start_deg", start_deg)?;
+                angle("half_width_deg", half_width_deg)?;
+                ensure!(start_deg <= half_width_deg, "heading.start_deg ({start_deg}) must not exceed heading.half_width_deg ({half_width_deg})");
+                ensure!(over_steps > 0, "heading.over_steps must be at least 1");
+                Ok(())
+            }
+        }
+    }
+}
+
+/// Deep-merges `over` into `base` ([`merge_toml`]), but a `[heading]` in `over` that names its
+/// strategy replaces `base`'s whole: the other strategy's parameters do not apply to it.
+pub fn merge_config(base: &mut toml::Table, mut over: toml::Table) {
+    if over.get("heading").and_then(|h| h.get("strategy")).is_some()
+        && let Some(heading) = over.remove("heading")
+    {
+        base.insert("heading".into(), heading);
+    }
+    merge_toml(base, over);
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -163,7 +238,7 @@ impl TrainConfig {
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self> {
         let mut merged: toml::Table = DEFAULT_TRAIN_CONFIG.parse().context("the embedded training configuration")?;
         let user: toml::Table = text.parse().with_context(|| format!("training configuration {origin} is not valid TOML"))?;
-        merge_toml(&mut merged, user);
+        merge_config(&mut merged, user);
         let config: Self = toml::Value::Table(merged).try_into().with_context(|| format!("training configuration {origin}"))?;
         config.validate().with_context(|| format!("training configuration {origin}"))?;
         Ok(config)
@@ -205,18 +280,7 @@ impl TrainConfig {
         ensure!(!r.test_heading_offsets_deg.is_empty(), "run.test_heading_offsets_deg must list at least one heading offset");
         ensure!(r.test_heading_offsets_deg.iter().all(|d| d.is_finite()), "run.test_heading_offsets_deg must be finite numbers");
         ensure!(r.selection_rounds == 0 || r.candidates > 0, "run.selection_rounds = {} needs candidates to select from (run.candidates is 0)", r.selection_rounds);
-        let h = &self.heading;
-        let angle = |name: &str, v: f64| {
-            ensure!(v.is_finite() && (0.0..=180.0).contains(&v), "heading.{name} must be in [0, 180] degrees, got {v}");
-            Ok(())
-        };
-        angle("half_width_deg", h.half_width_deg)?;
-        angle("sigma_deg", h.sigma_deg)?;
-        angle("start_deg", h.start_deg)?;
-        if h.strategy == HeadingStrategy::Curriculum {
-            ensure!(h.start_deg <= h.half_width_deg, "heading.start_deg ({}) must not exceed heading.half_width_deg ({})", h.start_deg, h.half_width_deg);
-            ensure!(h.over_steps > 0, "heading.over_steps must be at least 1");
-        }
+        self.heading.validate()?;
         ensure!(self.observation.current_threshold_a.is_finite() && self.observation.current_threshold_a >= 0.0, "observation.current_threshold_a must be ≥ 0 A, got {}", self.observation.current_threshold_a);
         let o = &self.observation;
         ensure!(o.clock_hz.is_finite() && o.clock_hz > 0.0 && o.clock_hz <= 10.0, "observation.clock_hz must be in (0, 10] Hz, got {}", o.clock_hz);
@@ -253,8 +317,7 @@ mod tests {
     fn defaults_are_the_papers() {
         let c = TrainConfig::default();
         assert_eq!((c.run.episodes, c.run.episode_steps), (600, 500));
-        assert_eq!(c.heading.strategy, HeadingStrategy::Normal);
-        assert_eq!(c.heading.sigma_deg, 45.0);
+        assert_eq!(c.heading, HeadingConfig::Normal { sigma_deg: 45.0 });
         assert_eq!(c.action.filter, 0.5);
         // Ours: the heading weight 1.0 (README "Making it walk"); paper-direct.toml has the paper's.
         assert_eq!((c.reward.distance, c.reward.yaw_change, c.reward.yaw, c.reward.roll, c.reward.current), (1.0, 1.0, 1.0, 0.1, 1.0));
@@ -279,6 +342,19 @@ mod tests {
     }
 
     #[test]
+    fn each_heading_strategy_takes_only_its_own_keys() {
+        // Naming a strategy replaces the default's [heading] whole; its keys default to π/4 and
+        // half the paper's budget.
+        let c = TrainConfig::from_toml_str("[heading]\nstrategy = \"curriculum\"", "t").unwrap();
+        assert_eq!(c.heading, HeadingConfig::Curriculum { start_deg: 0.0, half_width_deg: 45.0, over_steps: 150_000 });
+        let e = err("[heading]\nstrategy = \"uniform\"\nsigma_deg = 10.0");
+        assert!(e.contains("sigma_deg"), "another strategy's key is refused by name: {e}");
+        // Without a strategy, a key changes the default's.
+        assert_eq!(TrainConfig::from_toml_str("[heading]\nsigma_deg = 30.0", "t").unwrap().heading, HeadingConfig::Normal { sigma_deg: 30.0 });
+        assert!(err("[heading]\nstrategy = \"curriculum\"\nstart_deg = 50.0").contains("must not exceed"));
+    }
+
+    #[test]
     fn the_rust_defaults_are_default_toml() {
         assert_eq!(TrainConfig::default().td3, quaid_models::Td3Config::default());
     }
@@ -298,7 +374,7 @@ mod tests {
         for s in ["yaw", "uniform", "normal"] {
             let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("configs/paper-{s}.toml"));
             let c = TrainConfig::load(&path).unwrap();
-            assert_eq!(serde_json::to_value(c.heading.strategy).unwrap(), s);
+            assert_eq!(c.heading.name(), s);
         }
     }
 }

@@ -16,7 +16,6 @@ use std::sync::{Arc, Mutex};
 
 use anyhow::{Context, Result, bail, ensure};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
-use quaid_robot::merge_toml;
 use serde::{Deserialize, Serialize};
 
 use crate::config::TrainConfig;
@@ -129,9 +128,9 @@ impl ExperimentConfig {
             table = text.parse().with_context(|| format!("strategy `{}`: {} is not valid TOML", strategy.name, path.display()))?;
             origin = format!("{origin} ({})", path.display());
         }
-        merge_toml(&mut table, strategy.train.clone());
+        crate::config::merge_config(&mut table, strategy.train.clone());
         if quick {
-            merge_toml(&mut table, self.quick.train.clone());
+            crate::config::merge_config(&mut table, self.quick.train.clone());
         }
         table.insert("seed".into(), toml::Value::Integer(seed as i64));
         let mut config = TrainConfig::from_toml_str(&toml::to_string(&table)?, &origin)?;

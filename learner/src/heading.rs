@@ -6,7 +6,7 @@
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
 
-use crate::config::{HeadingConfig, HeadingStrategy};
+use crate::config::HeadingConfig;
 
 /// Draws heading offsets (radians, to be added to the current yaw).
 #[derive(Clone, Debug)]
@@ -31,28 +31,33 @@ impl HeadingReset {
 
     /// The offset for the next training episode, given how many training steps have been taken.
     pub fn draw(&mut self, steps: u64, rng: &mut impl Rng) -> f64 {
-        let c = &self.config;
         let episode = self.episodes;
         self.episodes += 1;
         let uniform = |rng: &mut dyn rand::RngCore, half_deg: f64| if half_deg > 0.0 { rng.random_range(-half_deg..=half_deg).to_radians() } else { 0.0 };
         let normal = |rng: &mut dyn rand::RngCore, sigma_deg: f64| Normal::new(0.0, sigma_deg.to_radians()).map_or(0.0, |n| n.sample(rng));
-        match c.strategy {
-            HeadingStrategy::Yaw => 0.0,
-            HeadingStrategy::Uniform => uniform(rng, c.half_width_deg),
-            HeadingStrategy::Normal => normal(rng, c.sigma_deg),
-            HeadingStrategy::UniformThenNormal if steps < c.switch_after_steps => uniform(rng, c.half_width_deg),
-            HeadingStrategy::UniformThenNormal => normal(rng, c.sigma_deg),
-            HeadingStrategy::Curriculum => uniform(rng, self.curriculum_half_width_deg(steps)),
-            HeadingStrategy::Alternating if episode.is_multiple_of(2) => 0.0,
-            HeadingStrategy::Alternating => uniform(rng, c.half_width_deg),
+        match self.config {
+            HeadingConfig::Yaw => 0.0,
+            HeadingConfig::Uniform { half_width_deg } => uniform(rng, half_width_deg),
+            HeadingConfig::Normal { sigma_deg } => normal(rng, sigma_deg),
+            HeadingConfig::UniformThenNormal { half_width_deg, switch_after_steps, .. } if steps < switch_after_steps => uniform(rng, half_width_deg),
+            HeadingConfig::UniformThenNormal { sigma_deg, .. } => normal(rng, sigma_deg),
+            HeadingConfig::Curriculum { .. } => uniform(rng, self.curriculum_half_width_deg(steps)),
+            HeadingConfig::Alternating { .. } if episode.is_multiple_of(2) => 0.0,
+            HeadingConfig::Alternating { half_width_deg } => uniform(rng, half_width_deg),
         }
     }
 
-    /// The curriculum's current half width: `start_deg` growing linearly to `half_width_deg`.
+    /// The curriculum's current half width: `start_deg` growing linearly to `half_width_deg`
+    /// (the configured half width for any other strategy).
     pub fn curriculum_half_width_deg(&self, steps: u64) -> f64 {
-        let c = &self.config;
-        let f = (steps as f64 / c.over_steps.max(1) as f64).min(1.0);
-        c.start_deg + (c.half_width_deg - c.start_deg) * f
+        match self.config {
+            HeadingConfig::Curriculum { start_deg, half_width_deg, over_steps } => {
+                let f = (steps as f64 / over_steps.max(1) as f64).min(1.0);
+                start_deg + (half_width_deg - start_deg) * f
+            }
+            HeadingConfig::Uniform { half_width_deg } | HeadingConfig::Alternating { half_width_deg } | HeadingConfig::UniformThenNormal { half_width_deg, .. } => half_width_deg,
+            HeadingConfig::Yaw | HeadingConfig::Normal { .. } => 0.0,
+        }
     }
 }
 
@@ -64,13 +69,13 @@ mod tests {
     use super::*;
     use crate::config::TrainConfig;
 
-    fn strategy(s: HeadingStrategy) -> HeadingReset {
-        let mut c = TrainConfig::default().heading;
-        c.strategy = s;
-        c.switch_after_steps = 1000;
-        c.start_deg = 5.0;
-        c.over_steps = 1000;
-        HeadingReset::new(c)
+    fn strategy(name: &str) -> HeadingReset {
+        let text = format!("[heading]\nstrategy = \"{name}\"\n{}", match name {
+            "uniform_then_normal" => "switch_after_steps = 1000",
+            "curriculum" => "start_deg = 5.0\nover_steps = 1000",
+            _ => "",
+        });
+        HeadingReset::new(TrainConfig::from_toml_str(&text, "test").unwrap().heading)
     }
 
     fn draws(h: &mut HeadingReset, steps: u64, n: usize) -> Vec<f64> {
@@ -85,26 +90,25 @@ mod tests {
 
     #[test]
     fn each_strategy_draws_from_its_distribution() {
-        use HeadingStrategy::*;
-        assert!(draws(&mut strategy(Yaw), 0, 100).iter().all(|&d| d == 0.0));
-        let u = draws(&mut strategy(Uniform), 0, 20000);
+        assert!(draws(&mut strategy("yaw"), 0, 100).iter().all(|&d| d == 0.0));
+        let u = draws(&mut strategy("uniform"), 0, 20000);
         assert!(u.iter().all(|d| d.abs() <= 45.0));
         assert!((std(&u) - 45.0 / 3f64.sqrt()).abs() < 0.5, "uniform σ {}", std(&u));
-        let n = draws(&mut strategy(Normal), 0, 20000);
+        let n = draws(&mut strategy("normal"), 0, 20000);
         assert!((std(&n) - 45.0).abs() < 1.0, "normal σ {}", std(&n));
         assert!(n.iter().any(|d| d.abs() > 45.0), "the normal has tails beyond π/4");
         // Uniform before the switch, normal after it.
-        let mut h = strategy(UniformThenNormal);
+        let mut h = strategy("uniform_then_normal");
         assert!(draws(&mut h, 999, 5000).iter().all(|d| d.abs() <= 45.0));
         assert!((std(&draws(&mut h, 1000, 20000)) - 45.0).abs() < 1.0);
         // The curriculum widens from start_deg to half_width_deg.
-        let mut h = strategy(Curriculum);
+        let mut h = strategy("curriculum");
         assert!(draws(&mut h, 0, 2000).iter().all(|d| d.abs() <= 5.0));
         assert_eq!(h.curriculum_half_width_deg(500), 25.0);
         let wide = draws(&mut h, 5000, 2000);
         assert!(wide.iter().all(|d| d.abs() <= 45.0) && wide.iter().any(|d| d.abs() > 40.0));
         // Alternating: every other episode keeps the yaw.
-        let alt = draws(&mut strategy(Alternating), 0, 100);
+        let alt = draws(&mut strategy("alternating"), 0, 100);
         assert!(alt.iter().step_by(2).all(|&d| d == 0.0));
         assert!(alt.iter().skip(1).step_by(2).all(|&d| d != 0.0));
     }

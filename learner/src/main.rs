@@ -532,11 +532,11 @@ fn train(args: TrainArgs) -> Result<()> {
     env.stop_on(stop.clone());
     let options = TrainOptions { steps: args.steps, progress: !args.quiet, stop: Some(stop), ..Default::default() };
     let summary = if args.resume.is_some() {
-        eprintln!("resuming {} on {on} ({:?} schedule, {:?} heading resets)", out.display(), config.run.schedule, config.heading.strategy);
+        eprintln!("resuming {} on {on} ({:?} schedule, {} heading resets)", out.display(), config.run.schedule, config.heading.name());
         quaid_learner::resume(&config, &mut env, &out, &options)?
     } else {
         let steps = args.steps.unwrap_or(config.total_steps());
-        eprintln!("training {steps} steps on {on} ({:?} schedule, {:?} heading resets) into {}", config.run.schedule, config.heading.strategy, out.display());
+        eprintln!("training {steps} steps on {on} ({:?} schedule, {} heading resets) into {}", config.run.schedule, config.heading.name(), out.display());
         quaid_learner::train(&config, &mut env, &out, &options)?
     };
     println!(

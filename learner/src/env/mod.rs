@@ -571,7 +571,7 @@ mod tests {
     /// The paper's formulation: direct actions, its observation, its current term.
     fn paper_config() -> TrainConfig {
         let mut config = TrainConfig::default();
-        config.heading.strategy = crate::config::HeadingStrategy::Yaw;
+        config.heading = crate::config::HeadingConfig::Yaw;
         config.action.mode = ActionMode::Direct;
         config.observation.filtered_action = false;
         config.observation.clock = false;
