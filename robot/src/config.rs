@@ -25,6 +25,63 @@ pub struct RobotConfig {
     /// against the URDF). Optional: a robot without them cannot use the gait.
     #[serde(default)]
     pub legs: Option<crate::LegGeometry>,
+    /// The one supply all eight servos share (used by the `dc_motor` envelope, which needs it).
+    #[serde(default)]
+    pub supply: Option<SupplySpec>,
+    /// What the robot weighs, part by part, with each part's source; where given, the twin
+    /// checks the URDF's link masses against it.
+    #[serde(default)]
+    pub mass_budget: Vec<MassPart>,
+}
+
+/// How the servo's torque is bounded.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Envelope {
+    /// Full stall torque at any speed up to the rated no-load speed (τs·ω0 = 2.57 W for a
+    /// D85MG, four times what its motor can give); an ideal supply. The shipped policies were
+    /// trained on it, so it stays the default until they are retrained.
+    #[default]
+    Rectangular,
+    /// A DC motor behind the position loop: driving, τ ≤ τs·(1 − ω/ω0); braking, τ ≤ τs; τs and
+    /// ω0 in proportion to the shared supply's voltage, which sags under the servos' current.
+    DcMotor,
+}
+
+/// The one supply all servos share: a regulator whose output sags with the summed current and
+/// folds back above its current limit.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SupplySpec {
+    /// Output at no load, volts.
+    pub voltage_v: f32,
+    /// Output resistance (regulator droop, leads, connectors), ohms.
+    pub resistance_ohm: f32,
+    /// Above this summed current the output folds back (holding the current there), amperes.
+    pub current_limit_a: f32,
+}
+
+impl SupplySpec {
+    /// The output voltage while the servos draw `current_a` in all.
+    pub fn voltage_at(&self, current_a: f32) -> f32 {
+        let v = self.voltage_v - self.resistance_ohm * current_a.min(self.current_limit_a);
+        // Beyond the limit the loads (whose current is in proportion to the voltage) are held
+        // at it: the voltage falls by the same factor.
+        let fold = if current_a > self.current_limit_a { self.current_limit_a / current_a } else { 1.0 };
+        (v * fold).max(0.0)
+    }
+}
+
+/// One part of the mass budget: `grams` on each of `links` (a servo on each thigh, say).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MassPart {
+    pub part: String,
+    pub links: Vec<String>,
+    /// Mass on each link named, grams.
+    pub grams: f32,
+    /// Where the figure comes from: "datasheet: ...", "measured: ..." or "estimate: ...".
+    pub source: String,
 }
 
 /// A hobby servo's physics, from its datasheet where the datasheet says, estimated where not.
@@ -57,6 +114,9 @@ pub struct ServoSpec {
     pub idle_current_a: f32,
     /// Current drawn at stall torque, amperes.
     pub stall_current_a: f32,
+    /// How the torque is bounded: "rectangular" (the default) or "dc_motor".
+    #[serde(default)]
+    pub envelope: Envelope,
 }
 
 impl ServoSpec {
@@ -164,6 +224,32 @@ impl RobotConfig {
                 "at most servo.stall_current_a",
             ));
         }
+        if s.envelope == Envelope::DcMotor && self.supply.is_none() {
+            return Err(RobotError::Invalid("servo.envelope = \"dc_motor\" needs a [supply] section (voltage_v, resistance_ohm, current_limit_a)".into()));
+        }
+        if let Some(p) = &self.supply {
+            for (field, value) in [("supply.voltage_v", p.voltage_v), ("supply.resistance_ohm", p.resistance_ohm), ("supply.current_limit_a", p.current_limit_a)] {
+                let ok = value.is_finite() && if field == "supply.resistance_ohm" { value >= 0.0 } else { value > 0.0 };
+                if !ok {
+                    return Err(out_of_range(field, value, if field == "supply.resistance_ohm" { "a finite number >= 0" } else { "a finite number > 0" }));
+                }
+            }
+        }
+        for (i, m) in self.mass_budget.iter().enumerate() {
+            if !(m.grams.is_finite() && m.grams > 0.0) {
+                return Err(out_of_range(&format!("mass_budget[{i}] ({}).grams", m.part), m.grams, "a finite number > 0"));
+            }
+            if m.links.is_empty() {
+                return Err(RobotError::Invalid(format!("mass_budget[{i}] ({}) names no links", m.part)));
+            }
+            if !["datasheet", "measured", "estimate"].iter().any(|k| m.source.starts_with(k)) {
+                return Err(RobotError::OutOfRange {
+                    field: format!("mass_budget[{i}] ({}).source", m.part),
+                    value: format!("{:?}", m.source),
+                    expected: "\"datasheet: ...\", \"measured: ...\" or \"estimate: ...\"".into(),
+                });
+            }
+        }
         if self.joints.len() != NUM_SERVOS {
             return Err(RobotError::Invalid(format!(
                 "`joints` lists {} servos; the protocol carries exactly {NUM_SERVOS} (hip and knee of {})",
@@ -203,6 +289,20 @@ impl RobotConfig {
             }
         }
         Ok(())
+    }
+
+    /// The mass budget's total per link, grams, in the order links first appear in it.
+    pub fn budget_by_link(&self) -> Vec<(String, f32)> {
+        let mut out: Vec<(String, f32)> = Vec::new();
+        for part in &self.mass_budget {
+            for link in &part.links {
+                match out.iter_mut().find(|(l, _)| l == link) {
+                    Some((_, g)) => *g += part.grams,
+                    None => out.push((link.clone(), part.grams)),
+                }
+            }
+        }
+        out
     }
 
     /// The URDF path, resolved against the directory of the configuration file.

@@ -17,7 +17,7 @@ mod msg;
 pub mod mqtt;
 pub mod wire;
 
-pub use config::{JointCalibration, RobotConfig, ServoSpec, merge_toml, resolve_relative};
+pub use config::{Envelope, JointCalibration, MassPart, RobotConfig, ServoSpec, SupplySpec, merge_toml, resolve_relative};
 pub use error::RobotError;
 pub use gait::{Gait, GaitParams, GaitPattern, LegGeometry};
 pub use link::{BodyMesh, Inbound, Link, LinkError};

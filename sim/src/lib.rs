@@ -28,5 +28,5 @@ pub use config::{
 };
 pub use error::SimError;
 pub use quaid_robot::{Intervention, InterventionKind};
-pub use twin::{StepOutput, Truth, Twin, TwinStats};
+pub use twin::{ServoLoad, StepOutput, Truth, Twin, TwinStats};
 pub use world::{BuildParams, Placement, RobotModel};

@@ -2,10 +2,14 @@
 //!
 //! Per physics step: a new target closer than the dead band to the current one is ignored; the
 //! internal setpoint slews towards the target at the rated speed; the position loop (a stiff
-//! P-D law) drives the joint towards the setpoint with a torque bounded by the stall torque
-//! (rapier's joint motor solves it implicitly, so stiff gains stay stable). Readback is the true
-//! angle with Gaussian noise, quantized to the feedback resolution. Current follows torque.
+//! P-D law) drives the joint towards the setpoint with a torque bounded by the envelope
+//! (rapier's joint motor solves it implicitly, so stiff gains stay stable; its bound is set
+//! anew each step). The rectangular envelope bounds it by the stall torque at any speed; the
+//! DC motor's by its torque–speed line while driving and by the stall torque while braking,
+//! both scaled by the supply's voltage. Readback is the true angle with Gaussian noise,
+//! quantized to the feedback resolution. Current follows torque (I = I0 + τ/kt).
 
+use quaid_robot::Envelope;
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
 
@@ -22,6 +26,7 @@ pub struct ServoParams {
     pub damping_nm_s_per_rad: f32,
     pub idle_current_a: f32,
     pub stall_current_a: f32,
+    pub envelope: Envelope,
 }
 
 /// State of one servo.
@@ -61,31 +66,62 @@ impl Servo {
         self.target_rad
     }
 
-    /// Advance the setpoint by `dt_s`; returns (setpoint, setpoint rate) for the joint motor.
+    /// Advance the setpoint by `dt_s` at the rated speed; returns (setpoint, setpoint rate) for
+    /// the joint motor.
     pub fn advance(&mut self, dt_s: f32) -> (f32, f32) {
+        self.advance_at(dt_s, 1.0)
+    }
+
+    /// [`Servo::advance`] with the no-load speed scaled by `supply_scale` (the supply's voltage
+    /// over the rated one: a DC motor's no-load speed follows its voltage).
+    pub fn advance_at(&mut self, dt_s: f32, supply_scale: f32) -> (f32, f32) {
+        let speed = self.params.speed_rad_s * supply_scale;
         let error = self.target_rad - self.setpoint_rad;
-        let max_step = self.params.speed_rad_s * dt_s;
+        let max_step = speed * dt_s;
         if error.abs() <= max_step {
             self.setpoint_rad = self.target_rad;
             self.setpoint_vel = 0.0;
         } else {
             self.setpoint_rad += max_step * error.signum();
-            self.setpoint_vel = self.params.speed_rad_s * error.signum();
+            self.setpoint_vel = speed * error.signum();
         }
         (self.setpoint_rad, self.setpoint_vel)
     }
 
-    /// The position loop's torque at joint angle `q` and rate `qd` (what the motor applies).
+    /// The position loop's torque at joint angle `q` and rate `qd`, bounded by the stall torque.
     pub fn torque_nm(&self, q: f32, qd: f32) -> f32 {
-        let p = &self.params;
-        let raw = p.gain_nm_per_rad * (self.setpoint_rad - q) + p.damping_nm_s_per_rad * (self.setpoint_vel - qd);
-        raw.clamp(-p.stall_torque_nm, p.stall_torque_nm)
+        self.torque_within_nm(q, qd, self.params.stall_torque_nm)
     }
 
-    /// Current drawn while producing `torque_nm` (proportional to torque, as in a DC motor).
+    /// The position loop's torque bounded by `limit_nm` (what the motor applies).
+    pub fn torque_within_nm(&self, q: f32, qd: f32, limit_nm: f32) -> f32 {
+        let p = &self.params;
+        let raw = p.gain_nm_per_rad * (self.setpoint_rad - q) + p.damping_nm_s_per_rad * (self.setpoint_vel - qd);
+        raw.clamp(-limit_nm, limit_nm)
+    }
+
+    /// The most torque the motor gives now, at joint angle `q` and rate `qd` with the supply at
+    /// `supply_scale` of the rated voltage. A DC motor driving (its torque along the motion)
+    /// is bounded by its line, τs·(1 − |ω|/ω0), both ends in proportion to the voltage. Braking,
+    /// the back-EMF helps the current, and a driver that stops at the stall current bounds it
+    /// by the stall torque: the line's ω = 0 end, so the bound is continuous where ω turns.
+    pub fn torque_limit_nm(&self, q: f32, qd: f32, supply_scale: f32) -> f32 {
+        let p = &self.params;
+        match p.envelope {
+            Envelope::Rectangular => p.stall_torque_nm,
+            Envelope::DcMotor => {
+                let stall = p.stall_torque_nm * supply_scale;
+                let driving = self.torque_within_nm(q, qd, f32::INFINITY) * qd > 0.0;
+                if driving { stall * (1.0 - qd.abs() / (p.speed_rad_s * supply_scale).max(1e-6)).max(0.0) } else { stall }
+            }
+        }
+    }
+
+    /// Current drawn while producing `torque_nm`: the idle current plus τ/kt, kt from the rated
+    /// stall torque and current (the motor's torque constant does not change with the voltage).
     pub fn current_a(&self, torque_nm: f32) -> f32 {
         let p = &self.params;
-        p.idle_current_a + (p.stall_current_a - p.idle_current_a) * (torque_nm.abs() / p.stall_torque_nm).min(1.0)
+        p.idle_current_a + (p.stall_current_a - p.idle_current_a) * (torque_nm.abs() / p.stall_torque_nm)
     }
 
     /// The servo's own position readback for true angle `q`.
@@ -122,6 +158,7 @@ mod tests {
             damping_nm_s_per_rad: 0.08,
             idle_current_a: 0.01,
             stall_current_a: 1.2,
+            envelope: Envelope::Rectangular,
         }
     }
 
@@ -157,6 +194,24 @@ mod tests {
         }
         assert!((s.current_a(0.343) - 1.2).abs() < 1e-6);
         assert!((s.current_a(0.0) - 0.01).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_dc_motor_gives_its_line_driving_and_stall_torque_braking() {
+        let mut s = Servo::new(ServoParams { envelope: Envelope::DcMotor, ..params() }, 0.0);
+        s.set_target(1.0);
+        s.advance(0.1);
+        // Driving forwards at half the no-load speed: half the stall torque; at the no-load
+        // speed none; braking (moving back, torque forwards) the stall torque.
+        assert!((s.torque_limit_nm(0.0, 3.74, 1.0) - 0.1715).abs() < 1e-6);
+        assert_eq!(s.torque_limit_nm(0.0, 7.48, 1.0), 0.0);
+        assert_eq!(s.torque_limit_nm(0.0, -3.74, 1.0), 0.343);
+        // At 90 % of the rated voltage both ends of the line scale.
+        assert!((s.torque_limit_nm(0.0, 0.0, 0.9) - 0.3087).abs() < 1e-6);
+        assert!((s.torque_limit_nm(0.0, 0.9 * 3.74, 0.9) - 0.9 * 0.1715).abs() < 1e-6);
+        // The rectangular envelope: stall torque at any speed.
+        let r = Servo::new(params(), 0.0);
+        assert_eq!(r.torque_limit_nm(0.0, 7.0, 0.5), 0.343);
     }
 
     #[test]

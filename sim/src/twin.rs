@@ -41,6 +41,25 @@ pub struct Truth {
     pub joints_rad: [f32; NUM_SERVOS],
 }
 
+/// What one servo did over the last control period, from the twin's servo model: for reports
+/// and tests (the margin report), never the learner.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct ServoLoad {
+    /// Mean |torque| of the position loop (the motor's torque, bounded by the envelope), N·m.
+    pub mean_abs_torque_nm: f32,
+    /// Rated stall torque (at the servo's rated voltage, after domain randomization), N·m.
+    pub stall_torque_nm: f32,
+    /// Highest driving power over the period (torque × joint rate where both agree), W.
+    pub peak_power_w: f32,
+    /// The motor's peak power at the period's lowest supply voltage, τs(V)·ω0(V)/4, W.
+    pub available_power_w: f32,
+    /// Fraction of physics steps with the torque at the envelope's bound.
+    pub saturated_frac: f32,
+    /// Fraction of physics steps outside the DC motor's torque–speed line (driving faster than
+    /// it could at that torque: what the rectangular envelope allows).
+    pub beyond_line_frac: f32,
+}
+
 /// Counters a report or a health check wants.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct TwinStats {
@@ -85,6 +104,9 @@ pub struct Twin {
     range: Option<RangeSensor>,
     stand_rad: [f32; NUM_SERVOS],
     nominal_height_m: f32,
+    /// The last control period's servo loads and lowest supply voltage (for reports).
+    loads: [ServoLoad; NUM_SERVOS],
+    supply_v: f32,
 }
 
 /// Everything of a twin that changes as it runs (the rest is rebuilt from its configuration):
@@ -115,6 +137,9 @@ struct TwinState {
     stats: TwinStats,
     /// Servo pulses off: the motors apply no torque (e-stop or watchdog).
     limp: bool,
+    /// The servos' summed current in the last physics step, amperes: the supply's voltage in
+    /// this one follows from it (the `dc_motor` envelope).
+    supply_current_a: f32,
 }
 
 fn stream(seed: u64, id: u64) -> ChaCha8Rng {
@@ -166,6 +191,7 @@ impl Twin {
                 damping_nm_s_per_rad: spec.damping_nm_s_per_rad,
                 idle_current_a: spec.idle_current_a,
                 stall_current_a: spec.stall_current_a,
+                envelope: spec.envelope,
             }
         });
         let trim_error_rad: [f32; NUM_SERVOS] = std::array::from_fn(|_| if on { draw(&mut dr, d.servo_trim_rad) } else { 0.0 });
@@ -179,6 +205,7 @@ impl Twin {
             dropout_probability: m.dropout_probability,
         });
 
+        let (rated_v, idle_a) = (spec.supply_voltage_v, NUM_SERVOS as f32 * spec.idle_current_a);
         let stand_rad: [f32; NUM_SERVOS] = std::array::from_fn(|i| model.config.joints[i].to_angle(0.0));
         let placement = Placement {
             x_m: config.platform.start_m[0],
@@ -202,6 +229,8 @@ impl Twin {
             range,
             stand_rad,
             nominal_height_m,
+            loads: [ServoLoad::default(); NUM_SERVOS],
+            supply_v: rated_v,
             state: TwinState {
                 streams: Streams {
                     command: stream(seed, 1),
@@ -223,6 +252,7 @@ impl Twin {
                 interventions: Vec::new(),
                 stats: TwinStats::default(),
                 limp: false,
+                supply_current_a: idle_a,
             },
         })
     }
@@ -322,22 +352,44 @@ impl Twin {
         let substeps = self.config.physics.substeps();
         let dt = self.config.physics.dt_s();
         let mut current_sum = [0.0f32; NUM_SERVOS];
+        let rated_v = self.model.config.servo.supply_voltage_v;
+        let supply = self.model.config.supply.filter(|_| self.model.config.servo.envelope == quaid_robot::Envelope::DcMotor);
+        let mut loads = [ServoLoad::default(); NUM_SERVOS];
+        let mut supply_v = f32::INFINITY;
         for _ in 0..substeps {
             self.apply_due_commands();
             let states = self.world.joint_states();
+            // The rectangular envelope's supply is ideal: always the rated voltage.
+            let v = supply.as_ref().map_or(rated_v, |s| s.voltage_at(self.state.supply_current_a));
+            let scale = if supply.is_some() { v / rated_v } else { 1.0 };
+            supply_v = supply_v.min(v);
+            let mut current = 0.0;
             for (i, servo) in self.state.servos.iter_mut().enumerate() {
                 if self.state.limp {
                     self.world.drive(i, 0.0, 0.0, 0.0, 0.0, 0.0);
                     current_sum[i] += servo.params.idle_current_a;
+                    current += servo.params.idle_current_a;
                     continue;
                 }
-                let (setpoint, rate) = servo.advance(dt);
-                let p = &servo.params;
+                let (setpoint, rate) = servo.advance_at(dt, scale);
                 let trim = self.trim_error_rad[i];
-                self.world.drive(i, setpoint + trim, rate, p.gain_nm_per_rad, p.damping_nm_s_per_rad, p.stall_torque_nm);
-                let (q, qd) = states[i];
-                current_sum[i] += servo.current_a(servo.torque_nm(q - trim, qd));
+                let (q, qd) = (states[i].0 - trim, states[i].1);
+                let limit = servo.torque_limit_nm(q, qd, scale);
+                let p = &servo.params;
+                self.world.drive(i, setpoint + trim, rate, p.gain_nm_per_rad, p.damping_nm_s_per_rad, limit);
+                let torque = servo.torque_within_nm(q, qd, limit);
+                let a = servo.current_a(torque);
+                current_sum[i] += a;
+                current += a;
+                let (stall, no_load) = (p.stall_torque_nm * scale, p.speed_rad_s * scale);
+                let power = torque * qd;
+                let l = &mut loads[i];
+                l.mean_abs_torque_nm += torque.abs() / substeps as f32;
+                l.peak_power_w = l.peak_power_w.max(power);
+                l.saturated_frac += f32::from(u8::from(torque.abs() >= limit - 1e-6)) / substeps as f32;
+                l.beyond_line_frac += f32::from(u8::from(power > 0.0 && torque.abs() > stall * (1.0 - qd.abs() / no_load) + 1e-6)) / substeps as f32;
             }
+            self.state.supply_current_a = current;
             self.world.step();
             self.state.stats.physics_steps += 1;
             // Time from the step count, not a running f32 sum, so clocks do not drift.
@@ -345,6 +397,12 @@ impl Twin {
             let pose = self.world.body_pose();
             self.state.mocap.observe(self.state.time_s, &pose, &mut self.state.streams.mocap);
         }
+        let scale = supply_v / rated_v;
+        for (l, servo) in loads.iter_mut().zip(&self.state.servos) {
+            l.stall_torque_nm = servo.params.stall_torque_nm;
+            l.available_power_w = servo.params.stall_torque_nm * servo.params.speed_rad_s * scale * scale / 4.0;
+        }
+        (self.loads, self.supply_v) = (loads, supply_v);
         self.state.stats.control_steps += 1;
         let interventions = self.supervise();
 
@@ -455,6 +513,17 @@ impl Twin {
             q < lo - p.stuck_joint_excess_rad || q > hi + p.stuck_joint_excess_rad
         });
         truth.tilt_rad > p.stuck_tilt_deg.to_radians() || truth.position_m[2] < p.stuck_height_frac * self.nominal_height_m || excess
+    }
+
+    /// What each servo did over the last control period (for reports and tests only).
+    pub fn servo_loads(&self) -> &[ServoLoad; NUM_SERVOS] {
+        &self.loads
+    }
+
+    /// The servos' supply voltage, the lowest of the last control period (the rated voltage
+    /// where the envelope is rectangular: its supply is ideal), volts.
+    pub fn supply_voltage_v(&self) -> f32 {
+        self.supply_v
     }
 
     /// Simulator truth, for tests and reports only: the learner never sees this.
