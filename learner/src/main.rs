@@ -227,6 +227,9 @@ struct SimArgs {
     /// Write the body trajectory (simulator truth, one row per control period) to this CSV.
     #[arg(long)]
     csv: Option<PathBuf>,
+    /// Also print the torque margin per joint, standing and in the reference gait (two more runs).
+    #[arg(long)]
+    margin: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -633,7 +636,9 @@ fn sim(args: SimArgs) -> Result<()> {
         config.gait.frequency_hz = 1.0;
     }
     let gait = config.gait.clone();
+    let margin_config = args.margin.then(|| config.clone());
     let mut twin = Twin::from_config(config).context("building the twin")?;
+    let margin = margin_config.map(|c| quaid_sim::margin::stand_and_gait(&c, twin.robot())).transpose().context("measuring the torque margin")?;
     let script = match args.gait {
         Gait::Stand => Script::Stand,
         Gait::Trot | Gait::Crawl => Script::walk(&gait, &twin.robot().config)?,
@@ -657,6 +662,10 @@ fn sim(args: SimArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
         print_summary(&summary);
+    }
+    if let Some([stand, walk]) = margin {
+        let table = quaid_sim::margin::table(&stand, &walk);
+        if args.json { eprint!("{table}") } else { print!("{table}") }
     }
     Ok(())
 }

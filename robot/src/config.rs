@@ -358,6 +358,29 @@ mod tests {
     }
 
     #[test]
+    fn the_dc_motor_envelope_needs_a_sound_supply_and_budgets_name_their_sources() {
+        let dc = crate::DEFAULT_ROBOT_CONFIG.replace("envelope = \"rectangular\"", "envelope = \"dc_motor\"");
+        assert_eq!(RobotConfig::from_toml_str(&dc, "test").unwrap().servo.envelope, Envelope::DcMotor);
+        let cut = dc.find("\n[supply]").unwrap()..dc.find("# Calibration").unwrap();
+        let mut bare = dc.clone();
+        bare.replace_range(cut, "");
+        let err = RobotConfig::from_toml_str(&bare, "test").unwrap_err().to_string();
+        assert!(err.contains("dc_motor") && err.contains("[supply]"), "{err}");
+        let err = RobotConfig::from_toml_str(&dc.replace("resistance_ohm = 0.1", "resistance_ohm = -0.1"), "test").unwrap_err().to_string();
+        assert!(err.contains("supply.resistance_ohm"), "{err}");
+        let err = RobotConfig::from_toml_str(&dc.replace("envelope = \"dc_motor\"", "envelope = \"ideal\""), "test").unwrap_err().to_string();
+        assert!(err.contains("ideal"), "{err}");
+        let part = "\n[[mass_budget]]\npart = \"frame\"\nlinks = [\"base\"]\ngrams = 80.0\nsource = \"SOURCE\"\n";
+        let with = |source: &str| crate::DEFAULT_ROBOT_CONFIG.replace("# Calibration", &format!("{}\n# Calibration", part.replace("SOURCE", source)));
+        assert_eq!(RobotConfig::from_toml_str(&with("estimate: printed PLA"), "test").unwrap().budget_by_link(), vec![("base".to_string(), 80.0)]);
+        let err = RobotConfig::from_toml_str(&with("a guess"), "test").unwrap_err().to_string();
+        assert!(err.contains("mass_budget[0] (frame).source") && err.contains("estimate"), "{err}");
+        // The supply sags with the current and folds back above its limit.
+        let s = SupplySpec { voltage_v: 6.0, resistance_ohm: 0.1, current_limit_a: 10.0 };
+        assert!((s.voltage_at(5.0) - 5.5).abs() < 1e-6 && (s.voltage_at(20.0) - 2.5).abs() < 1e-6);
+    }
+
+    #[test]
     fn unknown_fields_are_refused() {
         let text = crate::DEFAULT_ROBOT_CONFIG.replace("[servo]", "[servo]\nstal_torque = 3");
         let err = RobotConfig::from_toml_str(&text, "test").unwrap_err().to_string();

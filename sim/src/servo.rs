@@ -2,12 +2,12 @@
 //!
 //! Per physics step: a new target closer than the dead band to the current one is ignored; the
 //! internal setpoint slews towards the target at the rated speed; the position loop (a stiff
-//! P-D law) drives the joint towards the setpoint with a torque bounded by the envelope
-//! (rapier's joint motor solves it implicitly, so stiff gains stay stable; its bound is set
-//! anew each step). The rectangular envelope bounds it by the stall torque at any speed; the
-//! DC motor's by its torque–speed line while driving and by the stall torque while braking,
-//! both scaled by the supply's voltage. Readback is the true angle with Gaussian noise,
-//! quantized to the feedback resolution. Current follows torque (I = I0 + τ/kt).
+//! P-D law) drives the joint towards the setpoint with a torque bounded by the stall torque
+//! (rapier's joint motor solves it implicitly, so stiff gains stay stable). The rectangular
+//! envelope stops there: stall torque at any speed. A DC motor's drive is bounded by the stall
+//! torque at the supply's present voltage, and its back-EMF damps the joint at τs/ω0 (rapier's
+//! implicit joint damping): together, its torque–speed line. Readback is the true angle with
+//! Gaussian noise, quantized to the feedback resolution. Current follows torque (I = I0 + τ/kt).
 
 use quaid_robot::Envelope;
 use rand::Rng;
@@ -100,21 +100,34 @@ impl Servo {
         raw.clamp(-limit_nm, limit_nm)
     }
 
-    /// The most torque the motor gives now, at joint angle `q` and rate `qd` with the supply at
-    /// `supply_scale` of the rated voltage. A DC motor driving (its torque along the motion)
-    /// is bounded by its line, τs·(1 − |ω|/ω0), both ends in proportion to the voltage. Braking,
-    /// the back-EMF helps the current, and a driver that stops at the stall current bounds it
-    /// by the stall torque: the line's ω = 0 end, so the bound is continuous where ω turns.
-    pub fn torque_limit_nm(&self, q: f32, qd: f32, supply_scale: f32) -> f32 {
+    /// The bound on the loop's drive with the supply at `supply_scale` of the rated voltage: the
+    /// stall torque, in proportion to the voltage for a DC motor (none for the rectangular
+    /// envelope, whose supply is ideal).
+    pub fn drive_limit_nm(&self, supply_scale: f32) -> f32 {
         let p = &self.params;
         match p.envelope {
             Envelope::Rectangular => p.stall_torque_nm,
-            Envelope::DcMotor => {
-                let stall = p.stall_torque_nm * supply_scale;
-                let driving = self.torque_within_nm(q, qd, f32::INFINITY) * qd > 0.0;
-                if driving { stall * (1.0 - qd.abs() / (p.speed_rad_s * supply_scale).max(1e-6)).max(0.0) } else { stall }
-            }
+            Envelope::DcMotor => p.stall_torque_nm * supply_scale,
         }
+    }
+
+    /// A DC motor's back-EMF as viscous damping at the output, τs/ω0, N·m·s/rad (0 for the
+    /// rectangular envelope). It does not change with the voltage (τs and ω0 both follow it).
+    /// With the drive bounded by the stall torque it is the motor's torque–speed line:
+    /// driving, τ ≤ τs·(1 − ω/ω0); braking (the H-bridge reversed, back-EMF adding to the
+    /// supply) up to τs·(1 + |ω|/ω0).
+    pub fn back_emf_nm_s_per_rad(&self) -> f32 {
+        let p = &self.params;
+        match p.envelope {
+            Envelope::Rectangular => 0.0,
+            Envelope::DcMotor => p.stall_torque_nm / p.speed_rad_s,
+        }
+    }
+
+    /// The motor's torque at joint angle `q` and rate `qd`: the loop's drive bounded by
+    /// `limit_nm`, less the back-EMF.
+    pub fn motor_torque_nm(&self, q: f32, qd: f32, limit_nm: f32) -> f32 {
+        self.torque_within_nm(q, qd, limit_nm) - self.back_emf_nm_s_per_rad() * qd
     }
 
     /// Current drawn while producing `torque_nm`: the idle current plus τ/kt, kt from the rated
@@ -197,21 +210,23 @@ mod tests {
     }
 
     #[test]
-    fn a_dc_motor_gives_its_line_driving_and_stall_torque_braking() {
-        let mut s = Servo::new(ServoParams { envelope: Envelope::DcMotor, ..params() }, 0.0);
-        s.set_target(1.0);
-        s.advance(0.1);
-        // Driving forwards at half the no-load speed: half the stall torque; at the no-load
-        // speed none; braking (moving back, torque forwards) the stall torque.
-        assert!((s.torque_limit_nm(0.0, 3.74, 1.0) - 0.1715).abs() < 1e-6);
-        assert_eq!(s.torque_limit_nm(0.0, 7.48, 1.0), 0.0);
-        assert_eq!(s.torque_limit_nm(0.0, -3.74, 1.0), 0.343);
-        // At 90 % of the rated voltage both ends of the line scale.
-        assert!((s.torque_limit_nm(0.0, 0.0, 0.9) - 0.3087).abs() < 1e-6);
-        assert!((s.torque_limit_nm(0.0, 0.9 * 3.74, 0.9) - 0.9 * 0.1715).abs() < 1e-6);
-        // The rectangular envelope: stall torque at any speed.
+    fn a_saturated_dc_motor_follows_its_line() {
+        let s = Servo::new(ServoParams { envelope: Envelope::DcMotor, ..params() }, 0.0);
+        let mut s2 = s.clone();
+        s2.set_target(1.0);
+        s2.advance(0.1);
+        // Saturated forwards: half the stall torque at half the no-load speed, none at it, and
+        // 1.5× reversing at half speed; at 90 % of the rated voltage the line's ends scale.
+        let line = |qd: f32, scale: f32| s2.motor_torque_nm(0.0, qd, s2.drive_limit_nm(scale));
+        assert!((line(3.74, 1.0) - 0.1715).abs() < 1e-6);
+        assert!(line(7.48, 1.0).abs() < 1e-6);
+        assert!((line(-3.74, 1.0) - 1.5 * 0.343).abs() < 1e-6);
+        assert!((line(0.0, 0.9) - 0.9 * 0.343).abs() < 1e-6);
+        assert!(line(0.9 * 7.48, 0.9).abs() < 1e-6);
+        // The rectangular envelope: stall torque at any speed and voltage, no back-EMF.
         let r = Servo::new(params(), 0.0);
-        assert_eq!(r.torque_limit_nm(0.0, 7.0, 0.5), 0.343);
+        assert_eq!((r.drive_limit_nm(0.5), r.back_emf_nm_s_per_rad()), (0.343, 0.0));
+        assert_eq!(s.back_emf_nm_s_per_rad(), 0.343 / 7.48);
     }
 
     #[test]

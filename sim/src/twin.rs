@@ -39,6 +39,7 @@ pub struct Truth {
     /// Heading of the body's x axis in the ground plane, radians.
     pub yaw_rad: f32,
     pub joints_rad: [f32; NUM_SERVOS],
+    pub joint_rates_rad_s: [f32; NUM_SERVOS],
 }
 
 /// What one servo did over the last control period, from the twin's servo model: for reports
@@ -51,9 +52,10 @@ pub struct ServoLoad {
     pub stall_torque_nm: f32,
     /// Highest driving power over the period (torque × joint rate where both agree), W.
     pub peak_power_w: f32,
-    /// The motor's peak power at the period's lowest supply voltage, τs(V)·ω0(V)/4, W.
+    /// The motor's peak power τs(V)·ω0(V)/4 at the supply voltage of that step, W.
     pub available_power_w: f32,
-    /// Fraction of physics steps with the torque at the envelope's bound.
+    /// Fraction of physics steps with the loop's drive at its bound (the stall torque at the
+    /// supply's voltage: the motor at full voltage).
     pub saturated_frac: f32,
     /// Fraction of physics steps outside the DC motor's torque–speed line (driving faster than
     /// it could at that torque: what the rectangular envelope allows).
@@ -365,8 +367,13 @@ impl Twin {
             supply_v = supply_v.min(v);
             let mut current = 0.0;
             for (i, servo) in self.state.servos.iter_mut().enumerate() {
+                let back_emf = servo.back_emf_nm_s_per_rad();
                 if self.state.limp {
+                    // Pulses off: the H-bridge lets go, and an open motor does not brake.
                     self.world.drive(i, 0.0, 0.0, 0.0, 0.0, 0.0);
+                    if back_emf > 0.0 {
+                        self.world.set_joint_damping(i, 0.0);
+                    }
                     current_sum[i] += servo.params.idle_current_a;
                     current += servo.params.idle_current_a;
                     continue;
@@ -374,10 +381,13 @@ impl Twin {
                 let (setpoint, rate) = servo.advance_at(dt, scale);
                 let trim = self.trim_error_rad[i];
                 let (q, qd) = (states[i].0 - trim, states[i].1);
-                let limit = servo.torque_limit_nm(q, qd, scale);
+                let limit = servo.drive_limit_nm(scale);
                 let p = &servo.params;
                 self.world.drive(i, setpoint + trim, rate, p.gain_nm_per_rad, p.damping_nm_s_per_rad, limit);
-                let torque = servo.torque_within_nm(q, qd, limit);
+                if back_emf > 0.0 {
+                    self.world.set_joint_damping(i, back_emf);
+                }
+                let torque = servo.motor_torque_nm(q, qd, limit);
                 let a = servo.current_a(torque);
                 current_sum[i] += a;
                 current += a;
@@ -385,8 +395,12 @@ impl Twin {
                 let power = torque * qd;
                 let l = &mut loads[i];
                 l.mean_abs_torque_nm += torque.abs() / substeps as f32;
-                l.peak_power_w = l.peak_power_w.max(power);
-                l.saturated_frac += f32::from(u8::from(torque.abs() >= limit - 1e-6)) / substeps as f32;
+                // The motor's peak power τs·ω0/4 in the same step as the peak (the voltage sags).
+                if l.available_power_w == 0.0 || power > l.peak_power_w {
+                    l.peak_power_w = l.peak_power_w.max(power);
+                    l.available_power_w = stall * no_load / 4.0;
+                }
+                l.saturated_frac += f32::from(u8::from(servo.torque_within_nm(q, qd, limit).abs() >= limit - 1e-6)) / substeps as f32;
                 l.beyond_line_frac += f32::from(u8::from(power > 0.0 && torque.abs() > stall * (1.0 - qd.abs() / no_load) + 1e-6)) / substeps as f32;
             }
             self.state.supply_current_a = current;
@@ -397,10 +411,8 @@ impl Twin {
             let pose = self.world.body_pose();
             self.state.mocap.observe(self.state.time_s, &pose, &mut self.state.streams.mocap);
         }
-        let scale = supply_v / rated_v;
         for (l, servo) in loads.iter_mut().zip(&self.state.servos) {
             l.stall_torque_nm = servo.params.stall_torque_nm;
-            l.available_power_w = servo.params.stall_torque_nm * servo.params.speed_rad_s * scale * scale / 4.0;
         }
         (self.loads, self.supply_v) = (loads, supply_v);
         self.state.stats.control_steps += 1;
@@ -539,6 +551,7 @@ impl Twin {
             tilt_rad: up.z.clamp(-1.0, 1.0).acos(),
             yaw_rad: forward.y.atan2(forward.x),
             joints_rad: states.map(|s| s.0),
+            joint_rates_rad_s: states.map(|s| s.1),
         }
     }
 

@@ -13,6 +13,8 @@ use crate::{FrictionModelName, PhysicsConfig, SimError};
 #[derive(Clone, Debug)]
 pub struct RobotModel {
     pub config: RobotConfig,
+    /// Each servo's static torque standing in the calibrated pose, N·m ([`standing_torques`]).
+    pub standing_torque_nm: [f32; NUM_SERVOS],
     urdf: urdf_rs::Robot,
     origin: String,
     mesh_dir: PathBuf,
@@ -99,7 +101,29 @@ impl RobotModel {
             check_leg_lengths(&config, &urdf, legs).map_err(mismatch)?;
             check_stance(&config, legs).map_err(mismatch)?;
         }
-        Ok(Self { config, urdf, origin: origin.to_string(), mesh_dir: mesh_dir.to_path_buf() })
+        check_mass_budget(&config, &urdf).map_err(mismatch)?;
+        let standing_torque_nm = standing_torques(&config, &urdf);
+        let model = Self { config, standing_torque_nm, urdf, origin: origin.to_string(), mesh_dir: mesh_dir.to_path_buf() };
+        if let Some(warning) = model.standing_warning() {
+            eprintln!("warning: {warning}");
+        }
+        Ok(model)
+    }
+
+    /// Where standing needs more than [`crate::margin::MARGIN_LIMIT`] of a servo's stall torque:
+    /// the worst joint and its figure.
+    pub fn standing_warning(&self) -> Option<String> {
+        let stall = self.config.servo.stall_torque_nm;
+        let (i, tau) = self.standing_torque_nm.iter().copied().enumerate().max_by(|a, b| a.1.total_cmp(&b.1))?;
+        (tau > crate::margin::MARGIN_LIMIT * stall).then(|| {
+            format!(
+                "robot `{}` standing needs {:.0} % of the stall torque at `{}` ({tau:.3} of {stall:.3} N·m, statics of the URDF's masses in the calibrated pose); a servo should stay at or below {:.0} %: lighter parts, shorter legs or stronger servos",
+                self.config.name,
+                100.0 * tau / stall,
+                self.config.joints[i].name,
+                100.0 * crate::margin::MARGIN_LIMIT
+            )
+        })
     }
 
     /// The shipped quadruped.
@@ -269,6 +293,15 @@ impl World {
     /// Drives servo `i` towards `pos` (moving at `vel`) with gains `k`, `d`, bounded by `max_torque`.
     pub fn drive(&mut self, i: usize, pos: f32, vel: f32, k: f32, d: f32, max_torque: f32) {
         self.set_motor(self.joints[i], pos, vel, k, d, max_torque);
+    }
+
+    /// Sets the viscous damping of servo `i`'s joint (a DC motor's back-EMF, τs/ω0, on top of
+    /// its drive; rapier solves it implicitly), N·m·s/rad.
+    pub fn set_joint_damping(&mut self, i: usize, damping: f32) {
+        let dof = self.dof_index(self.joints[i]);
+        if let Some((mb, _)) = self.physics.multibody_joints.get_mut(self.joints[i]) {
+            mb.damping_mut()[dof] = damping;
+        }
     }
 
     /// Joint angle and rate of each servo.
@@ -471,4 +504,82 @@ fn foot_centre(shank: &urdf_rs::Link) -> Result<[f64; 3], String> {
     }
     let (_, foot) = best.ok_or_else(|| format!("link `{}` has no collision shape (no foot)", shank.name))?;
     Ok([foot.x, foot.y, foot.z])
+}
+
+/// Where the configuration has a mass budget, every URDF link's mass must be the budget's sum
+/// for it, within 3 g.
+fn check_mass_budget(config: &RobotConfig, urdf: &urdf_rs::Robot) -> Result<(), String> {
+    const TOLERANCE_G: f32 = 3.0;
+    if config.mass_budget.is_empty() {
+        return Ok(());
+    }
+    let budget = config.budget_by_link();
+    if let Some((link, _)) = budget.iter().find(|(l, _)| !urdf.links.iter().any(|u| &u.name == l)) {
+        return Err(format!("the mass budget puts parts on link `{link}`, which is not in the URDF"));
+    }
+    for link in &urdf.links {
+        let urdf_g = (link.inertial.mass.value * 1000.0) as f32;
+        let budget_g = budget.iter().find(|(l, _)| l == &link.name).map_or(0.0, |(_, g)| *g);
+        if (urdf_g - budget_g).abs() > TOLERANCE_G {
+            return Err(format!(
+                "link `{}` weighs {urdf_g:.1} g in the URDF but {budget_g:.1} g in the mass budget (within {TOLERANCE_G} g): change the URDF's <mass> or the budget's parts",
+                link.name
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Each servo's static torque standing on four feet in the calibrated pose (u = 0), N·m: the
+/// sagittal statics of the URDF's masses, the weight shared between the front and the rear
+/// feet by where the centre of mass lies between them (left and right alike), each joint
+/// carrying its foot's force less the weight of the links below it. Joints of a leg the
+/// statics cannot read (no `[legs]`) count 0.
+fn standing_torques(config: &RobotConfig, urdf: &urdf_rs::Robot) -> [f32; NUM_SERVOS] {
+    let mut out = [0.0f32; NUM_SERVOS];
+    let Some(legs) = config.legs else { return out };
+    let joint = |name: &str| urdf.joints.iter().find(|j| j.name == name);
+    let link = |name: &str| urdf.links.iter().find(|l| l.name == name);
+    // A link-frame point (x, z) of a link turned by `a` about +y, in its parent's frame.
+    let turn = |[x, _, z]: [f64; 3], a: f64| (x * a.cos() + z * a.sin(), -x * a.sin() + z * a.cos());
+    // Per leg: hip x, foot x, knee x, the thigh's and the shank's (mass, centre x).
+    let mut per_leg = Vec::new();
+    for pair in config.joints.chunks(2) {
+        let (Some(hip), Some(knee)) = (joint(&pair[0].name), joint(&pair[1].name)) else { return out };
+        let (Some(thigh), Some(shank)) = (link(&hip.child.link), link(&knee.child.link)) else { return out };
+        let (h, k) = (f64::from(pair[0].to_angle(0.0)), f64::from(pair[1].to_angle(0.0)));
+        let hip_x = hip.origin.xyz.0[0];
+        let (knee_x, _) = turn(knee.origin.xyz.0, h);
+        let (foot_x, _) = quaid_robot::gait::forward_kinematics(&legs, h, k);
+        let (thigh_c, _) = turn(thigh.inertial.origin.xyz.0, h);
+        let (shank_c, _) = turn(shank.inertial.origin.xyz.0, h + k);
+        per_leg.push((hip_x, hip_x + foot_x, hip_x + knee_x, (thigh.inertial.mass.value, hip_x + thigh_c), (shank.inertial.mass.value, hip_x + knee_x + shank_c)));
+    }
+    let g = 9.81;
+    // Links outside the legs (the body) at their own centre, legs' links where the pose puts them.
+    let leg_links: Vec<&str> = config.joints.iter().filter_map(|j| joint(&j.name)).map(|j| j.child.link.as_str()).collect();
+    let (mut mass, mut moment) = (0.0, 0.0);
+    for l in urdf.links.iter().filter(|l| !leg_links.contains(&l.name.as_str())) {
+        mass += l.inertial.mass.value;
+        moment += l.inertial.mass.value * l.inertial.origin.xyz.0[0];
+    }
+    for (_, _, _, (mt, ct), (ms, cs)) in &per_leg {
+        mass += mt + ms;
+        moment += mt * ct + ms * cs;
+    }
+    let centre = moment / mass;
+    let front: Vec<usize> = (0..per_leg.len()).filter(|&i| per_leg[i].1 > centre).collect();
+    let (xf, xr) = {
+        let mean = |idx: Vec<usize>| idx.iter().map(|&i| per_leg[i].1).sum::<f64>() / idx.len().max(1) as f64;
+        (mean(front.clone()), mean((0..per_leg.len()).filter(|i| !front.contains(i)).collect()))
+    };
+    let n_front = front.len().max(1) as f64;
+    let n_rear = (per_leg.len() - front.len()).max(1) as f64;
+    for (leg, (hip_x, foot_x, knee_x, (mt, ct), (ms, cs))) in per_leg.into_iter().enumerate() {
+        let share = if (xf - xr).abs() < 1e-9 { 1.0 / 4.0 } else if front.contains(&leg) { (centre - xr) / (xf - xr) / n_front } else { (xf - centre) / (xf - xr) / n_rear };
+        let force = mass * g * share;
+        out[2 * leg] = (force * (foot_x - hip_x) - g * (mt * (ct - hip_x) + ms * (cs - hip_x))).abs() as f32;
+        out[2 * leg + 1] = (force * (foot_x - knee_x) - g * ms * (cs - knee_x)).abs() as f32;
+    }
+    out
 }
