@@ -13,14 +13,15 @@ use quaid_sim::{Twin, TwinConfig};
 const MUJOCO_ANT_STEPS_PER_S: f64 = 4990.0;
 
 fn measure(overrides: &str, trot: bool) -> (f64, f64) {
-    let config = TwinConfig::from_toml_str(overrides, "<bench>", ".".into()).expect("bench config");
+    let robots = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../robot");
+    let config = TwinConfig::from_toml_str(overrides, "<bench>", robots).expect("bench config");
     let mut rates = Vec::new();
     let mut rtf = Vec::new();
     for seed in 0..3 {
         let mut c = config.clone();
         c.seed = seed;
-        let script = if trot { Script::walk(&c.gait, &quaid_robot::RobotConfig::builtin()).expect("gait") } else { Script::Stand };
-        let mut twin = Twin::from_config(c).expect("twin");
+        let mut twin = Twin::from_config(c.clone()).expect("twin");
+        let script = if trot { Script::walk(&c.gait, &twin.robot().config).expect("gait") } else { Script::Stand };
         let s = run_script(&mut twin, &script, 30.0, |_| {});
         rates.push(s.control_steps_per_s);
         rtf.push(s.real_time_factor);
@@ -31,6 +32,15 @@ fn measure(overrides: &str, trot: bool) -> (f64, f64) {
 }
 
 fn main() {
+    // The shipped robot with the DC-motor envelope: quaid.toml with one line changed.
+    let dir = std::env::temp_dir().join(format!("quaid-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let urdf = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../robot/urdf/quaid.urdf");
+    let dc = quaid_robot::DEFAULT_ROBOT_CONFIG
+        .replace("envelope = \"rectangular\"", "envelope = \"dc_motor\"")
+        .replace("urdf/quaid.urdf", &urdf.display().to_string());
+    std::fs::write(dir.join("quaid-dc.toml"), dc).expect("robot file");
+    let dc_robot = format!("[robot]\nconfig = \"{}\"", dir.join("quaid-dc.toml").display());
     let variants = [
         ("default (200 Hz, 1 solver iteration)", ""),
         ("240 Hz, 1 iteration", "[physics]\nphysics_hz = 240.0"),
@@ -44,6 +54,8 @@ fn main() {
         ("default, no contact recycling", "[physics]\ncontact_recycling = false"),
         ("default, friction outside bias pass (creeps)", "[physics]\nfriction_in_bias_pass = false"),
         ("default without leg-to-leg collisions", "[physics]\nself_collisions = false"),
+        ("default, servos as DC motors (envelope = \"dc_motor\")", dc_robot.as_str()),
+        ("quaid-lite (dc_motor)", "[robot]\nconfig = \"quaid-lite.toml\""),
     ];
     println!("| configuration | gait | control steps/s | × real time | ratio to default | ratio to MuJoCo Ant |");
     println!("|---|---|---|---|---|---|");
@@ -60,4 +72,5 @@ fn main() {
             );
         }
     }
+    std::fs::remove_dir_all(dir).ok();
 }
