@@ -14,6 +14,7 @@ mod config;
 #[cfg(feature = "device")]
 pub mod device;
 mod error;
+pub mod margin;
 mod mocap;
 pub mod report;
 pub mod scripted;
@@ -28,5 +29,5 @@ pub use config::{
 };
 pub use error::SimError;
 pub use quaid_robot::{Intervention, InterventionKind};
-pub use twin::{StepOutput, Truth, Twin, TwinStats};
+pub use twin::{ServoLoad, StepOutput, Truth, Twin, TwinStats};
 pub use world::{BuildParams, Placement, RobotModel};

@@ -3,9 +3,13 @@
 //! Per physics step: a new target closer than the dead band to the current one is ignored; the
 //! internal setpoint slews towards the target at the rated speed; the position loop (a stiff
 //! P-D law) drives the joint towards the setpoint with a torque bounded by the stall torque
-//! (rapier's joint motor solves it implicitly, so stiff gains stay stable). Readback is the true
-//! angle with Gaussian noise, quantized to the feedback resolution. Current follows torque.
+//! (rapier's joint motor solves it implicitly, so stiff gains stay stable). The rectangular
+//! envelope stops there: stall torque at any speed. A DC motor's drive is bounded by the stall
+//! torque at the supply's present voltage, and its back-EMF damps the joint at τs/ω0 (rapier's
+//! implicit joint damping): together, its torque–speed line. Readback is the true angle with
+//! Gaussian noise, quantized to the feedback resolution. Current follows torque (I = I0 + τ/kt).
 
+use quaid_robot::Envelope;
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
 
@@ -22,6 +26,7 @@ pub struct ServoParams {
     pub damping_nm_s_per_rad: f32,
     pub idle_current_a: f32,
     pub stall_current_a: f32,
+    pub envelope: Envelope,
 }
 
 /// State of one servo.
@@ -61,31 +66,75 @@ impl Servo {
         self.target_rad
     }
 
-    /// Advance the setpoint by `dt_s`; returns (setpoint, setpoint rate) for the joint motor.
+    /// Advance the setpoint by `dt_s` at the rated speed; returns (setpoint, setpoint rate) for
+    /// the joint motor.
     pub fn advance(&mut self, dt_s: f32) -> (f32, f32) {
+        self.advance_at(dt_s, 1.0)
+    }
+
+    /// [`Servo::advance`] with the no-load speed scaled by `supply_scale` (the supply's voltage
+    /// over the rated one: a DC motor's no-load speed follows its voltage).
+    pub fn advance_at(&mut self, dt_s: f32, supply_scale: f32) -> (f32, f32) {
+        let speed = self.params.speed_rad_s * supply_scale;
         let error = self.target_rad - self.setpoint_rad;
-        let max_step = self.params.speed_rad_s * dt_s;
+        let max_step = speed * dt_s;
         if error.abs() <= max_step {
             self.setpoint_rad = self.target_rad;
             self.setpoint_vel = 0.0;
         } else {
             self.setpoint_rad += max_step * error.signum();
-            self.setpoint_vel = self.params.speed_rad_s * error.signum();
+            self.setpoint_vel = speed * error.signum();
         }
         (self.setpoint_rad, self.setpoint_vel)
     }
 
-    /// The position loop's torque at joint angle `q` and rate `qd` (what the motor applies).
+    /// The position loop's torque at joint angle `q` and rate `qd`, bounded by the stall torque.
     pub fn torque_nm(&self, q: f32, qd: f32) -> f32 {
-        let p = &self.params;
-        let raw = p.gain_nm_per_rad * (self.setpoint_rad - q) + p.damping_nm_s_per_rad * (self.setpoint_vel - qd);
-        raw.clamp(-p.stall_torque_nm, p.stall_torque_nm)
+        self.torque_within_nm(q, qd, self.params.stall_torque_nm)
     }
 
-    /// Current drawn while producing `torque_nm` (proportional to torque, as in a DC motor).
+    /// The position loop's torque bounded by `limit_nm` (what the motor applies).
+    pub fn torque_within_nm(&self, q: f32, qd: f32, limit_nm: f32) -> f32 {
+        let p = &self.params;
+        let raw = p.gain_nm_per_rad * (self.setpoint_rad - q) + p.damping_nm_s_per_rad * (self.setpoint_vel - qd);
+        raw.clamp(-limit_nm, limit_nm)
+    }
+
+    /// The bound on the loop's drive with the supply at `supply_scale` of the rated voltage: the
+    /// stall torque, in proportion to the voltage for a DC motor (none for the rectangular
+    /// envelope, whose supply is ideal).
+    pub fn drive_limit_nm(&self, supply_scale: f32) -> f32 {
+        let p = &self.params;
+        match p.envelope {
+            Envelope::Rectangular => p.stall_torque_nm,
+            Envelope::DcMotor => p.stall_torque_nm * supply_scale,
+        }
+    }
+
+    /// A DC motor's back-EMF as viscous damping at the output, τs/ω0, N·m·s/rad (0 for the
+    /// rectangular envelope). It does not change with the voltage (τs and ω0 both follow it).
+    /// With the drive bounded by the stall torque it is the motor's torque–speed line:
+    /// driving, τ ≤ τs·(1 − ω/ω0); braking (the H-bridge reversed, back-EMF adding to the
+    /// supply) up to τs·(1 + |ω|/ω0).
+    pub fn back_emf_nm_s_per_rad(&self) -> f32 {
+        let p = &self.params;
+        match p.envelope {
+            Envelope::Rectangular => 0.0,
+            Envelope::DcMotor => p.stall_torque_nm / p.speed_rad_s,
+        }
+    }
+
+    /// The motor's torque at joint angle `q` and rate `qd`: the loop's drive bounded by
+    /// `limit_nm`, less the back-EMF.
+    pub fn motor_torque_nm(&self, q: f32, qd: f32, limit_nm: f32) -> f32 {
+        self.torque_within_nm(q, qd, limit_nm) - self.back_emf_nm_s_per_rad() * qd
+    }
+
+    /// Current drawn while producing `torque_nm`: the idle current plus τ/kt, kt from the rated
+    /// stall torque and current (the motor's torque constant does not change with the voltage).
     pub fn current_a(&self, torque_nm: f32) -> f32 {
         let p = &self.params;
-        p.idle_current_a + (p.stall_current_a - p.idle_current_a) * (torque_nm.abs() / p.stall_torque_nm).min(1.0)
+        p.idle_current_a + (p.stall_current_a - p.idle_current_a) * (torque_nm.abs() / p.stall_torque_nm)
     }
 
     /// The servo's own position readback for true angle `q`.
@@ -122,6 +171,7 @@ mod tests {
             damping_nm_s_per_rad: 0.08,
             idle_current_a: 0.01,
             stall_current_a: 1.2,
+            envelope: Envelope::Rectangular,
         }
     }
 
@@ -157,6 +207,26 @@ mod tests {
         }
         assert!((s.current_a(0.343) - 1.2).abs() < 1e-6);
         assert!((s.current_a(0.0) - 0.01).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_saturated_dc_motor_follows_its_line() {
+        let s = Servo::new(ServoParams { envelope: Envelope::DcMotor, ..params() }, 0.0);
+        let mut s2 = s.clone();
+        s2.set_target(1.0);
+        s2.advance(0.1);
+        // Saturated forwards: half the stall torque at half the no-load speed, none at it, and
+        // 1.5× reversing at half speed; at 90 % of the rated voltage the line's ends scale.
+        let line = |qd: f32, scale: f32| s2.motor_torque_nm(0.0, qd, s2.drive_limit_nm(scale));
+        assert!((line(3.74, 1.0) - 0.1715).abs() < 1e-6);
+        assert!(line(7.48, 1.0).abs() < 1e-6);
+        assert!((line(-3.74, 1.0) - 1.5 * 0.343).abs() < 1e-6);
+        assert!((line(0.0, 0.9) - 0.9 * 0.343).abs() < 1e-6);
+        assert!(line(0.9 * 7.48, 0.9).abs() < 1e-6);
+        // The rectangular envelope: stall torque at any speed and voltage, no back-EMF.
+        let r = Servo::new(params(), 0.0);
+        assert_eq!((r.drive_limit_nm(0.5), r.back_emf_nm_s_per_rad()), (0.343, 0.0));
+        assert_eq!(s.back_emf_nm_s_per_rad(), 0.343 / 7.48);
     }
 
     #[test]
