@@ -51,8 +51,6 @@ fn main() {
         ("80 Hz, 1 iteration", "[physics]\nphysics_hz = 80.0"),
         ("60 Hz, 1 iteration", "[physics]\nphysics_hz = 60.0"),
         ("default + IMU + range sensor", "[imu]\nenabled = true\n[range]\nenabled = true"),
-        ("default, no contact recycling", "[physics]\ncontact_recycling = false"),
-        ("default, friction outside bias pass (creeps)", "[physics]\nfriction_in_bias_pass = false"),
         ("default without leg-to-leg collisions", "[physics]\nself_collisions = false"),
         ("default, servos as DC motors (envelope = \"dc_motor\")", dc_robot.as_str()),
         ("quaid-lite (dc_motor)", "[robot]\nconfig = \"quaid-lite.toml\""),

@@ -47,23 +47,9 @@ pub struct PhysicsConfig {
     pub control_period_s: f32,
     pub solver_iterations: usize,
     pub ground_friction: f32,
-    /// rapier's friction model: "simplified" (one friction constraint per contact manifold,
-    /// rapier's default) or "coulomb" (one per contact point).
-    pub friction_model: FrictionModelName,
-    /// Let rapier reuse contact points of pairs that moved less than its recycle distance.
-    pub contact_recycling: bool,
-    /// Solve friction in rapier's biased pass too (stops the standing creep; see twin.toml).
-    pub friction_in_bias_pass: bool,
     /// The robot's links collide with each other (a leg with another leg or with the body), not
     /// only with the ground. Links joined by a joint never do.
     pub self_collisions: bool,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum FrictionModelName {
-    Simplified,
-    Coulomb,
 }
 
 impl PhysicsConfig {

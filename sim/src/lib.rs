@@ -24,7 +24,7 @@ mod twin;
 mod world;
 
 pub use config::{
-    DEFAULT_TWIN_CONFIG, DeviceConfig, DomainRandConfig, FrictionModelName, GaitConfig, ImuConfig, MocapConfig, PhysicsConfig, PlatformConfig,
+    DEFAULT_TWIN_CONFIG, DeviceConfig, DomainRandConfig, GaitConfig, ImuConfig, MocapConfig, PhysicsConfig, PlatformConfig,
     NetworkConfig, RangeConfig, ResetPlacement, ResetYaw, RobotSection, SafeMode, ServoLinkConfig, TwinConfig,
 };
 pub use error::SimError;

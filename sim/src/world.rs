@@ -7,7 +7,7 @@ use quaid_robot::{NUM_SERVOS, RobotConfig};
 use rapier3d::prelude::*;
 use rapier3d_urdf::{UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot, urdf_rs};
 
-use crate::{FrictionModelName, PhysicsConfig, SimError};
+use crate::{PhysicsConfig, SimError};
 
 /// A parsed, checked robot description, ready to be put into a world any number of times.
 #[derive(Clone, Debug)]
@@ -205,15 +205,14 @@ impl RobotModel {
         w.gravity = Vec3::new(0.0, 0.0, -9.81);
         w.integration_parameters.dt = physics.dt_s();
         w.integration_parameters.num_solver_iterations = physics.solver_iterations;
-        w.integration_parameters.contact_recycling = physics.contact_recycling;
-        w.integration_parameters.friction_model = match physics.friction_model {
-            FrictionModelName::Simplified => FrictionModel::Simplified,
-            FrictionModelName::Coulomb => FrictionModel::Coulomb,
-        };
-        // Standing robots creep without this: rapier by default leaves friction out of the
-        // biased (penetration-correcting) pass of each substep, and that pass pushes the
-        // articulated feet sideways unopposed, a fraction of a millimetre per second.
-        w.integration_parameters.friction_in_bias_pass = physics.friction_in_bias_pass;
+        // rapier's simplified friction (one constraint per manifold) and contact recycling, its
+        // defaults, stay: turning either off cost speed and did not remove the standing creep
+        // (README "The twin"). That creep comes from rapier leaving friction out of the biased
+        // (penetration-correcting) pass of each substep, which then pushes the articulated feet
+        // sideways unopposed: 26 mm in 100 s without friction in that pass, 3 mm with it.
+        w.integration_parameters.contact_recycling = true;
+        w.integration_parameters.friction_model = FrictionModel::Simplified;
+        w.integration_parameters.friction_in_bias_pass = true;
         let ground = w.insert_body(RigidBodyBuilder::fixed().translation(Vec3::new(0.0, 0.0, -0.5)));
         w.insert_collider(
             ColliderBuilder::cuboid(500.0, 500.0, 0.5)
