@@ -11,6 +11,7 @@ use serde::Serialize;
 use crate::config::TrainConfig;
 use crate::env::{EpisodeKind, Environment};
 use crate::episode::{Agent, TestRound, mean_round, run_episode};
+use crate::run_dir::RunDir;
 
 /// A saved policy, run without exploration.
 pub struct Policy<'a>(pub &'a Actor, pub &'a Device);
@@ -71,11 +72,6 @@ pub fn evaluate(config: &TrainConfig, env: &mut dyn Environment, checkpoint: &Pa
     Ok(Evaluation { checkpoint: checkpoint.to_path_buf(), heading_offsets_deg: offsets_deg.to_vec(), rounds: all, mean })
 }
 
-/// Where a run keeps the checkpoints of its best test rounds (`step-<N>`, N the round's step).
-pub const CANDIDATES_DIR: &str = "checkpoints/candidates";
-/// Where the candidate chosen by [`select`] is copied.
-pub const SELECTED_DIR: &str = "checkpoints/selected";
-
 /// The steps of the best `k` rounds of `curve` by mean return (the earlier of equal ones).
 pub(crate) fn candidate_steps(curve: &[TestRound], k: usize) -> Vec<u64> {
     let mut order: Vec<&TestRound> = curve.iter().collect();
@@ -83,14 +79,10 @@ pub(crate) fn candidate_steps(curve: &[TestRound], k: usize) -> Vec<u64> {
     order.iter().take(k).map(|r| r.after_step).collect()
 }
 
-pub(crate) fn candidate_dir(run: &Path, step: u64) -> PathBuf {
-    run.join(CANDIDATES_DIR).join(format!("step-{step}"))
-}
-
 /// Removes every candidate checkpoint of `run` (with its `.prev`, `.tmp`) whose step is not in
 /// `keep`. Candidates are only removed here, so a resumable checkpoint's list is always on disk.
-pub(crate) fn prune_candidates(run: &Path, keep: &[u64]) -> Result<()> {
-    let dir = run.join(CANDIDATES_DIR);
+pub(crate) fn prune_candidates(run: &RunDir, keep: &[u64]) -> Result<()> {
+    let dir = run.candidates();
     let Ok(entries) = std::fs::read_dir(&dir) else { return Ok(()) };
     for entry in entries {
         let entry = entry?;
@@ -115,10 +107,10 @@ pub struct Candidate {
 /// Tests every candidate of `run` (`checkpoints/candidates/`) again for `rounds` rounds on
 /// `env`, writes `run/selection.csv` and copies the one with the best mean return to
 /// `checkpoints/selected`. Returns the candidates in step order and the index of the chosen.
-pub fn select(config: &TrainConfig, env: &mut dyn Environment, run: &Path, rounds: usize, progress: bool) -> Result<(Vec<Candidate>, usize)> {
-    let dir = run.join(CANDIDATES_DIR);
+pub fn select(config: &TrainConfig, env: &mut dyn Environment, run: &RunDir, rounds: usize, progress: bool) -> Result<(Vec<Candidate>, usize)> {
+    let dir = run.candidates();
     let mut steps: Vec<u64> = std::fs::read_dir(&dir)
-        .with_context(|| format!("{} has no candidate checkpoints (run.candidates = 0 when it trained?)", run.display()))?
+        .with_context(|| format!("{} has no candidate checkpoints (run.candidates = 0 when it trained?)", run.path().display()))?
         .filter_map(|e| e.ok()?.file_name().to_str()?.strip_prefix("step-")?.parse().ok())
         .collect();
     steps.sort_unstable();
@@ -126,7 +118,7 @@ pub fn select(config: &TrainConfig, env: &mut dyn Environment, run: &Path, round
     let offsets = &config.run.test_heading_offsets_deg;
     let mut candidates = Vec::new();
     for &step in &steps {
-        let path = candidate_dir(run, step);
+        let path = run.candidate(step);
         let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path.join("meta.json")).with_context(|| format!("reading {}/meta.json", path.display()))?)?;
         let test: TestRound = serde_json::from_value(meta["test"].clone()).with_context(|| format!("{}/meta.json names no test round", path.display()))?;
         let mut retest = evaluate(config, env, &path, offsets, rounds)?.mean;
@@ -137,8 +129,8 @@ pub fn select(config: &TrainConfig, env: &mut dyn Environment, run: &Path, round
         candidates.push(Candidate { test, retest });
     }
     let chosen = (0..candidates.len()).max_by(|&a, &b| candidates[a].retest.mean_return.total_cmp(&candidates[b].retest.mean_return).then(b.cmp(&a))).expect("candidates");
-    let from = crate::checkpoint::verified(&candidate_dir(run, steps[chosen]))?;
-    crate::checkpoint::write_checkpoint(&run.join(SELECTED_DIR), |tmp| {
+    let from = crate::checkpoint::verified(&run.candidate(steps[chosen]))?;
+    crate::checkpoint::write_checkpoint(&run.selected(), |tmp| {
         for entry in std::fs::read_dir(&from)? {
             let entry = entry?;
             if entry.file_type()?.is_file() && entry.file_name() != "checksums.json" {
@@ -154,7 +146,7 @@ pub fn select(config: &TrainConfig, env: &mut dyn Environment, run: &Path, round
         let metrics: Vec<String> = c.retest.metrics.iter().map(|(_, v)| format!("{v:.6}")).collect();
         csv.push_str(&format!("{},{:.6},{},{:.6},{}\n", c.retest.after_step, c.test.mean_return, u8::from(i == chosen), c.retest.mean_return, metrics.join(",")));
     }
-    std::fs::write(run.join("selection.csv"), csv).context("writing selection.csv")?;
+    std::fs::write(run.selection(), csv).context("writing selection.csv")?;
     Ok((candidates, chosen))
 }
 
@@ -177,16 +169,16 @@ mod tests {
         assert_eq!(candidate_steps(&curve, 3), vec![20, 40, 30], "equal returns: the earlier first");
         assert_eq!(candidate_steps(&curve, 9).len(), 5);
         assert!(candidate_steps(&curve, 0).is_empty());
-        let run = std::env::temp_dir().join(format!("quaid-prune-{}", std::process::id()));
+        let run = RunDir::new(std::env::temp_dir().join(format!("quaid-prune-{}", std::process::id())));
         for name in ["step-20", "step-30", "step-30.prev", "step-50", "step-50.tmp", "junk"] {
-            std::fs::create_dir_all(run.join(CANDIDATES_DIR).join(name)).unwrap();
+            std::fs::create_dir_all(run.candidates().join(name)).unwrap();
         }
-        std::fs::write(run.join(CANDIDATES_DIR).join("step-50.encoder.bpk"), b"").unwrap();
+        std::fs::write(run.candidates().join("step-50.encoder.bpk"), b"").unwrap();
         prune_candidates(&run, &[20, 30]).unwrap();
-        let mut left: Vec<String> = std::fs::read_dir(run.join(CANDIDATES_DIR)).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+        let mut left: Vec<String> = std::fs::read_dir(run.candidates()).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
         left.sort();
         assert_eq!(left, ["step-20", "step-30", "step-30.prev"]);
-        std::fs::remove_dir_all(run).unwrap();
-        prune_candidates(&std::env::temp_dir().join("quaid-no-such-run"), &[]).unwrap();
+        std::fs::remove_dir_all(run.path()).unwrap();
+        prune_candidates(&RunDir::new(std::env::temp_dir().join("quaid-no-such-run")), &[]).unwrap();
     }
 }

@@ -18,6 +18,7 @@ use anyhow::{Context, Result, bail, ensure};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
+use crate::run_dir::RunDir;
 use crate::config::TrainConfig;
 use crate::course::{Course, FollowConfig};
 use crate::episode::TestRound;
@@ -252,7 +253,7 @@ fn one_run(config: &ExperimentConfig, strategy: &Strategy, seed: u64, train_conf
             env.stop_on(stop.clone());
         }
         let options = TrainOptions { bar: Some(bar.clone()), stop, steps: Some(total), ..Default::default() };
-        match dir.join("config.toml").is_file() {
+        match RunDir::new(dir).config().is_file() {
             // A run cut off in the middle goes on from its last resumable checkpoint, exactly.
             true => crate::train::resume(train_config, &mut env, dir, &options)?,
             false => train(train_config, &mut env, dir, &options)?,
@@ -263,7 +264,7 @@ fn one_run(config: &ExperimentConfig, strategy: &Strategy, seed: u64, train_conf
 
 /// A finished run's result, its best policy validated on every course not yet validated.
 fn validated(config: &ExperimentConfig, strategy: &Strategy, seed: u64, train_config: &TrainConfig, dir: &Path, max_time_s: f64, bar: &ProgressBar) -> Result<RunResult> {
-    let curve = crate::logs::read_tests(&dir.join("tests.csv"))?;
+    let curve = crate::logs::read_tests(&RunDir::new(dir).tests())?;
     let best = curve.iter().max_by(|a, b| a.mean_return.total_cmp(&b.mean_return)).cloned().with_context(|| format!("{} has no test round", dir.display()))?;
     let mut validations = Vec::new();
     for (course, period_s, name) in config.validations()? {
@@ -273,7 +274,7 @@ fn validated(config: &ExperimentConfig, strategy: &Strategy, seed: u64, train_co
             Some(v) => v,
             None => {
                 bar.set_message(format!("validating on {name}"));
-                let v = validate_policy(train_config, &dir.join("checkpoints/best"), &course, &follow_config, max_time_s, config.validation.seed, 0.0)?;
+                let v = validate_policy(train_config, &RunDir::new(dir).best(), &course, &follow_config, max_time_s, config.validation.seed, 0.0)?;
                 v.save(&vdir)?;
                 v
             }
@@ -293,9 +294,10 @@ fn say(bars: &MultiProgress, line: String) {
 }
 
 fn finished(dir: &Path, total: u64) -> bool {
-    let Ok(text) = std::fs::read_to_string(dir.join("summary.json")) else { return false };
+    let run = RunDir::new(dir);
+    let Ok(text) = std::fs::read_to_string(run.summary()) else { return false };
     let Ok(summary) = serde_json::from_str::<serde_json::Value>(&text) else { return false };
-    summary["error"].is_null() && summary["steps"].as_u64() == Some(total) && dir.join("checkpoints/best/actor.bpk").is_file()
+    summary["error"].is_null() && summary["steps"].as_u64() == Some(total) && run.best().join("actor.bpk").is_file()
 }
 
 /// A saved validation with its trajectory read back, or None (not there, or unreadable: redo it).

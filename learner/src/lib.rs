@@ -19,6 +19,7 @@ pub mod plot;
 pub mod render;
 pub mod replay;
 pub mod report;
+pub mod run_dir;
 pub mod train;
 pub mod validate;
 #[cfg(feature = "cli")]
@@ -29,5 +30,6 @@ pub use error::LearnerError;
 pub use env::{Environment, RobotEnv};
 pub use episode::{EpisodeRecord, TestRound};
 pub use eval::{Candidate, Evaluation, evaluate, select};
+pub use run_dir::RunDir;
 pub use learner::{LearnerService, PolicySnapshots, TransitionSender};
 pub use train::{RunSummary, TrainOptions, resume, train};

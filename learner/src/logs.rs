@@ -25,8 +25,8 @@ pub fn curve_panels(runs: &[(String, Vec<TestRound>)]) -> Vec<Panel> {
 }
 
 /// A run's learning curve as `learning_curve.svg` and `.png` in `dir`.
-pub fn learning_curve(dir: &Path, rounds: &[TestRound]) -> Result<[std::path::PathBuf; 2]> {
-    crate::plot::curves(&dir.join("learning_curve"), "training steps", &curve_panels(&[("run".into(), rounds.to_vec())]))
+pub fn learning_curve(stem: &Path, rounds: &[TestRound]) -> Result<[std::path::PathBuf; 2]> {
+    crate::plot::curves(stem, "training steps", &curve_panels(&[("run".into(), rounds.to_vec())]))
 }
 
 /// Reads a run's `tests.csv` back.
@@ -45,8 +45,7 @@ pub fn read_tests(path: &Path) -> Result<Vec<TestRound>> {
         .collect()
 }
 
-pub(crate) fn csv(dir: &Path, name: &str, header: &str) -> Result<BufWriter<File>> {
-    let path = dir.join(name);
+pub(crate) fn csv(path: &Path, header: &str) -> Result<BufWriter<File>> {
     let mut w = BufWriter::new(File::create(&path).with_context(|| format!("creating {}", path.display()))?);
     writeln!(w, "{header}")?;
     Ok(w)
@@ -62,9 +61,8 @@ pub(crate) enum Covered {
 
 /// Reopens the log `dir/name` of a resumed run to append, first cutting what was written after
 /// the checkpoint (rows of a run that was killed, and a cut-off last line).
-pub(crate) fn csv_resumed(dir: &Path, name: &str, covered: Covered) -> Result<BufWriter<File>> {
-    let path = dir.join(name);
-    let file = std::fs::OpenOptions::new().read(true).write(true).open(&path).with_context(|| format!("opening {} to go on with it", path.display()))?;
+pub(crate) fn csv_resumed(path: &Path, covered: Covered) -> Result<BufWriter<File>> {
+    let file = std::fs::OpenOptions::new().read(true).write(true).open(path).with_context(|| format!("opening {} to go on with it", path.display()))?;
     let len = file.metadata()?.len();
     let keep = match covered {
         Covered::Bytes(b) => b,

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
-use quaid_learner::{RobotEnv, TrainConfig, TrainOptions};
+use quaid_learner::{RobotEnv, RunDir, TrainConfig, TrainOptions};
 use quaid_sim::report::{Summary, run_script};
 use quaid_sim::scripted::Script;
 use quaid_sim::device::{self, Clock};
@@ -366,8 +366,9 @@ fn checkpoint_config(checkpoint: &std::path::Path, config: &Option<PathBuf>) -> 
 /// before anything is loaded.
 fn check_checkpoint(checkpoint: &std::path::Path) -> Result<()> {
     let shown = checkpoint.display();
-    if checkpoint.join("config.toml").is_file() && checkpoint.join("checkpoints").is_dir() {
-        anyhow::bail!("{shown} is a run, not a checkpoint: pass one of its checkpoints, e.g. --checkpoint {}", checkpoint.join("checkpoints/best").display());
+    let run = RunDir::new(checkpoint);
+    if run.config().is_file() && run.best().parent().is_some_and(|c| c.is_dir()) {
+        anyhow::bail!("{shown} is a run, not a checkpoint: pass one of its checkpoints, e.g. --checkpoint {}", run.best().display());
     }
     if !checkpoint.exists() && !quaid_learner::checkpoint::previous(checkpoint).exists() {
         let hint = match checkpoint.file_name().and_then(|n| n.to_str()) {
@@ -465,17 +466,18 @@ fn eval(args: EvalArgs) -> Result<()> {
 }
 
 fn select(run: &std::path::Path, rounds: Option<usize>, seed: u64) -> Result<()> {
-    let config = TrainConfig::load(&run.join("config.toml")).with_context(|| format!("{} holds no run", run.display()))?;
+    let run = RunDir::new(run);
+    let config = TrainConfig::load(&run.config()).with_context(|| format!("{} holds no run", run.path().display()))?;
     let rounds = rounds.unwrap_or(config.run.selection_rounds);
     anyhow::ensure!(rounds > 0, "--rounds must be at least 1 (the run's run.selection_rounds is 0)");
     let mut twin = twin_config(&config)?;
     twin.seed = seed;
     let link = open_link(&config, twin).context("opening the link to the robot")?;
     let mut env = RobotEnv::new(link, &config, &robot_config(&config)?, config.link.telemetry_timeout())?;
-    let (candidates, chosen) = quaid_learner::select(&config, &mut env, run, rounds, true)?;
+    let (candidates, chosen) = quaid_learner::select(&config, &mut env, &run, rounds, true)?;
     let c = &candidates[chosen];
     println!("selected the candidate after step {} (test return {:.2}): over {rounds} new rounds {}", c.retest.after_step, c.test.mean_return, describe(&c.retest));
-    println!("written: {}, {}", run.join(quaid_learner::eval::SELECTED_DIR).display(), run.join("selection.csv").display());
+    println!("written: {}, {}", run.selected().display(), run.selection().display());
     Ok(())
 }
 
@@ -499,7 +501,7 @@ fn train(args: TrainArgs) -> Result<()> {
     let (mut config, out) = match &args.resume {
         Some(dir) => {
             anyhow::ensure!(dir.exists(), "--resume {}: it does not exist", dir.display());
-            let saved = dir.join("config.toml");
+            let saved = RunDir::new(dir).config();
             anyhow::ensure!(saved.is_file(), "{} holds no run to resume (no config.toml)", dir.display());
             (TrainConfig::load(&saved)?, dir.clone())
         }
@@ -513,7 +515,7 @@ fn train(args: TrainArgs) -> Result<()> {
             }
             let name = args.config.as_ref().and_then(|p| p.file_stem()).map_or("default".into(), |s| s.to_string_lossy().into_owned());
             let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("runs/{name}-seed{}", config.seed)));
-            anyhow::ensure!(!out.join("config.toml").exists(), "{} already holds a run; choose another --out, or go on with it: --resume {} (nothing was overwritten)", out.display(), out.display());
+            anyhow::ensure!(!RunDir::new(&out).config().exists(), "{} already holds a run; choose another --out, or go on with it: --resume {} (nothing was overwritten)", out.display(), out.display());
             (config, out)
         }
     };

@@ -25,8 +25,9 @@ pub struct RunFigures {
 
 impl RunFigures {
     pub fn load(dir: &Path) -> Result<Self> {
-        let read = |name: &str| std::fs::read_to_string(dir.join(name)).with_context(|| format!("{} has no {name}: is it a finished run?", dir.display()));
-        let summary: serde_json::Value = serde_json::from_str(&read("summary.json")?).with_context(|| format!("{}/summary.json", dir.display()))?;
+        let run = crate::RunDir::new(dir);
+        let read = |path: PathBuf| std::fs::read_to_string(&path).with_context(|| format!("{} has no {}: is it a finished run?", dir.display(), path.file_name().unwrap_or_default().display()));
+        let summary: serde_json::Value = serde_json::from_str(&read(run.summary())?).with_context(|| format!("{}", run.summary().display()))?;
         let round = |v: &serde_json::Value, what: &str| -> Result<TestRound> {
             serde_json::from_value(v.clone()).with_context(|| format!("{}/summary.json has no {what} test round", dir.display()))
         };
@@ -34,7 +35,7 @@ impl RunFigures {
             Ok(text) => Some(round(&serde_json::from_str::<serde_json::Value>(&text)?["mean"], "eval")?),
             Err(_) => None,
         };
-        let episodes = read("episodes.csv")?;
+        let episodes = read(run.episodes())?;
         let mut lines = episodes.lines();
         let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
         let falls = header.iter().position(|h| *h == "falls");

@@ -22,11 +22,12 @@ use serde::{Deserialize, Serialize};
 use crate::config::{Schedule, TrainConfig};
 use crate::env::{EpisodeKind, Environment};
 use crate::episode::{Agent, TestRound, run_episode, test_round};
-use crate::eval::{candidate_dir, candidate_steps, prune_candidates, select};
+use crate::eval::{candidate_steps, prune_candidates, select};
 use crate::checkpoint::{write_checkpoint, write_meta};
 use crate::learner::{Learner, LearnerState, SyncLearner};
 use crate::logs::{Covered, csv, csv_resumed, learning_curve, write_episode, write_row};
 use crate::replay::Replay;
+use crate::run_dir::RunDir;
 
 /// Overrides from the command line.
 #[derive(Clone, Debug, Default)]
@@ -86,10 +87,6 @@ struct Progress {
     wall_s: f64,
 }
 
-/// The resumable checkpoint of a run, under its directory.
-pub const RESUME_DIR: &str = "checkpoints/resume";
-/// Every transition stored, in order (`crate::replay`).
-pub const REPLAY_LOG: &str = "replay.log";
 const UPDATES_HEADER: &str = "update,step,critic_loss,actor_loss,q_mean";
 
 /// Trains on `env` and writes the run into `out`: `config.toml`, `episodes.csv`, `updates.csv`,
@@ -97,8 +94,8 @@ const UPDATES_HEADER: &str = "update,step,critic_loss,actor_loss,q_mean";
 /// `selection.csv`, `summary.json`.
 pub fn train(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &TrainOptions) -> Result<RunSummary> {
     std::fs::create_dir_all(out).with_context(|| format!("creating the run directory {}", out.display()))?;
-    std::fs::write(out.join("config.toml"), toml::to_string(&config.for_saving())?).context("saving the resolved configuration")?;
-    run(config, env, out, options, None)
+    std::fs::write(RunDir::new(out).config(), toml::to_string(&config.for_saving())?).context("saving the resolved configuration")?;
+    run(config, env, &RunDir::new(out), options, None)
 }
 
 /// Continues the run in `out` from its resumable checkpoint (`checkpoints/resume`, or the one
@@ -109,20 +106,22 @@ pub fn train(config: &TrainConfig, env: &mut dyn Environment, out: &Path, option
 /// in-process twin and the sync schedule the run goes on bit for bit as if never stopped.
 /// A run stopped before its first resumable checkpoint starts over.
 pub fn resume(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &TrainOptions) -> Result<RunSummary> {
-    let resume_dir = out.join(RESUME_DIR);
+    let dir = RunDir::new(out);
+    let resume_dir = dir.resume();
     if !resume_dir.exists() && !crate::checkpoint::previous(&resume_dir).exists() {
         eprintln!("{} stopped before its first resumable checkpoint: starting it over", out.display());
-        return run(config, env, out, options, None);
+        return run(config, env, &dir, options, None);
     }
-    let dir = crate::checkpoint::verified(&resume_dir).with_context(|| format!("{} cannot be resumed", out.display()))?;
-    let path = dir.join("trainer.bin");
+    let from = crate::checkpoint::verified(&resume_dir).with_context(|| format!("{} cannot be resumed", out.display()))?;
+    let path = from.join("trainer.bin");
     let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
     let progress: Progress = postcard::from_bytes(&bytes).with_context(|| format!("{} does not decode", path.display()))?;
-    eprintln!("resuming {} at step {} (episode {}) from {}", out.display(), progress.step, progress.episode, dir.display());
-    run(config, env, out, options, Some((dir, progress)))
+    eprintln!("resuming {} at step {} (episode {}) from {}", out.display(), progress.step, progress.episode, from.display());
+    run(config, env, &dir, options, Some((from, progress)))
 }
 
-fn run(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &TrainOptions, resumed: Option<(PathBuf, Progress)>) -> Result<RunSummary> {
+fn run(config: &TrainConfig, env: &mut dyn Environment, dir: &RunDir, options: &TrainOptions, resumed: Option<(PathBuf, Progress)>) -> Result<RunSummary> {
+    let out = dir.path();
     ensure!(!config.run.mirror || env.mirror().is_some(), "run.mirror = true, but this environment has no left-right mirror map");
     let device = quaid_models::burn::prelude::Device::flex();
     let (obs_dim, act_dim, stride) = (env.obs_dim(), env.act_dim(), env.stride_actions());
@@ -135,8 +134,8 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &Tr
     let tests_header = format!("after_step,mean_return,{}", metric_names.join(","));
     let (sync, mut episodes_csv, mut tests_csv, mut p) = match resumed {
         None => {
-            replay.log_to(&out.join(REPLAY_LOG))?;
-            let updates_csv = csv(out, "updates.csv", UPDATES_HEADER)?;
+            replay.log_to(&dir.replay_log())?;
+            let updates_csv = csv(&dir.updates(), UPDATES_HEADER)?;
             let rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x5a_4d1e);
             let sync = SyncLearner::new(td3, replay, rng, Box::new(updates_csv), config.clone());
             let progress = Progress {
@@ -153,21 +152,21 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &Tr
                 tests_csv_bytes: 0,
                 wall_s: 0.0,
             };
-            (sync, csv(out, "episodes.csv", &header)?, csv(out, "tests.csv", &tests_header)?, progress)
+            (sync, csv(&dir.episodes(), &header)?, csv(&dir.tests(), &tests_header)?, progress)
         }
-        Some((dir, progress)) => {
-            let from = |what: &str| format!("resuming from {}: {what}", dir.display());
-            td3.load_training(&dir).with_context(|| from("the networks"))?;
+        Some((checkpoint, progress)) => {
+            let from = |what: &str| format!("resuming from {}: {what}", checkpoint.display());
+            td3.load_training(&checkpoint).with_context(|| from("the networks"))?;
             let mark = progress.learner.replay.with_context(|| from("the checkpoint has no replay log mark"))?;
-            replay.resume_log(&out.join(REPLAY_LOG), mark).with_context(|| from("the replay buffer"))?;
-            let env_path = dir.join("env.bin");
+            replay.resume_log(&dir.replay_log(), mark).with_context(|| from("the replay buffer"))?;
+            let env_path = checkpoint.join("env.bin");
             env.load_state(&std::fs::read(&env_path).with_context(|| format!("reading {}", env_path.display()))?).with_context(|| from("the environment"))?;
-            let updates_csv = csv_resumed(out, "updates.csv", Covered::Lines(progress.learner.updates + 1))?;
+            let updates_csv = csv_resumed(&dir.updates(), Covered::Lines(progress.learner.updates + 1))?;
             let sync = SyncLearner::resumed(td3, replay, progress.learner.clone(), Box::new(updates_csv), config.clone());
-            let episodes = csv_resumed(out, "episodes.csv", Covered::Bytes(progress.episodes_csv_bytes))?;
-            let tests = csv_resumed(out, "tests.csv", Covered::Bytes(progress.tests_csv_bytes))?;
+            let episodes = csv_resumed(&dir.episodes(), Covered::Bytes(progress.episodes_csv_bytes))?;
+            let tests = csv_resumed(&dir.tests(), Covered::Bytes(progress.tests_csv_bytes))?;
             // Candidates saved after the checkpoint are saved again, as they were.
-            prune_candidates(out, &candidate_steps(&progress.curve, config.run.candidates))?;
+            prune_candidates(dir, &candidate_steps(&progress.curve, config.run.candidates))?;
             (sync, episodes, tests, progress)
         }
     };
@@ -199,7 +198,7 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &Tr
             w.get_ref().sync_data()?;
             logs.push(w.get_ref().metadata()?.len());
         }
-        write_checkpoint(&out.join(RESUME_DIR), |tmp| {
+        write_checkpoint(&dir.resume(), |tmp| {
             let learner_state = learner.save_training(tmp)?;
             encoder.save(&tmp.join("encoder.bpk"))?;
             std::fs::write(tmp.join("env.bin"), &env_state)?;
@@ -210,7 +209,7 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &Tr
         })
         .context("saving the resumable checkpoint")?;
         // Candidates that left the best few go only once a checkpoint no longer lists them.
-        prune_candidates(out, &candidate_steps(&p.curve, config.run.candidates))?;
+        prune_candidates(dir, &candidate_steps(&p.curve, config.run.candidates))?;
         Ok(true)
     };
     let mut run = || -> Result<()> {
@@ -236,15 +235,15 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &Tr
                 let round = test_round(config, env, &encoder, &mut learner, p.episode, step, &mut episodes_csv, &metric_names)?;
                 write_row(&mut tests_csv, step, &round)?;
                 p.curve.push(round.clone());
-                learning_curve(out, &p.curve)?;
-                learner.save(&out.join("checkpoints/latest"), &encoder, step, Some(&round))?;
+                learning_curve(&dir.learning_curve(), &p.curve)?;
+                learner.save(&dir.latest(), &encoder, step, Some(&round))?;
                 let improved = p.best.as_ref().is_none_or(|b| round.mean_return > b.mean_return);
                 if improved {
-                    learner.save(&out.join("checkpoints/best"), &encoder, step, Some(&round))?;
+                    learner.save(&dir.best(), &encoder, step, Some(&round))?;
                     p.best = Some(round.clone());
                 }
                 if candidate_steps(&p.curve, config.run.candidates).contains(&step) {
-                    learner.save(&candidate_dir(out, step), &encoder, step, Some(&round))?;
+                    learner.save(&dir.candidate(step), &encoder, step, Some(&round))?;
                 }
                 let line = format!(
                     "step {step:>7}  test return {:>8.2}{}  {}",
@@ -264,7 +263,7 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &Tr
             }
             let every = config.run.checkpoint_every_steps;
             if every > 0 && step / every > start_step / every {
-                learner.save(&out.join("checkpoints/latest"), &encoder, step, p.last.as_ref())?;
+                learner.save(&dir.latest(), &encoder, step, p.last.as_ref())?;
             }
             if (every > 0 && step / every > start_step / every) || step >= total {
                 save_resumable(&p, &mut learner, &*env, &mut episodes_csv, &mut tests_csv)?;
@@ -284,18 +283,18 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &Tr
         // Diverged networks (a non-finite loss, or a non-finite action from the policy) are not
         // worth keeping: the checkpoints of before are.
         let diverged = matches!(e.downcast_ref::<crate::LearnerError>(), Some(crate::LearnerError::Diverged { .. } | crate::LearnerError::BadAction(_)));
-        let interrupted = out.join("checkpoints/interrupted");
+        let interrupted = dir.interrupted();
         let saved = match diverged {
             true => Err(anyhow::anyhow!("diverged")),
             false => save_resumable(&p, &mut learner, &*env, &mut episodes_csv, &mut tests_csv).and_then(|resumable| match resumable {
-                true => Ok(format!("everything is saved in {}: go on with `quaid train --resume {}`", out.join(RESUME_DIR).display(), out.display())),
+                true => Ok(format!("everything is saved in {}: go on with `quaid train --resume {}`", dir.resume().display(), out.display())),
                 // An environment that cannot be saved: the networks at least.
                 false => learner.save(&interrupted, &encoder, p.step, None).map(|()| format!("the networks are saved in {}", interrupted.display())),
             }),
         };
         let (updates, transitions) = learner.finish().unwrap_or((0, 0));
         let summary = summary(&p, updates, transitions, Some(format!("{e:#}")));
-        std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
+        std::fs::write(dir.summary(), serde_json::to_string_pretty(&summary)?)?;
         let kept = match (saved, diverged) {
             (Ok(saved), _) => saved,
             (Err(_), true) => "the diverged networks were not saved (checkpoints/best, latest and resume are from before)".into(),
@@ -309,16 +308,16 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, out: &Path, options: &Tr
     let (updates, transitions) = learner.finish()?;
     let mut summary = summary(&p, updates, transitions, None);
     if config.run.selection_rounds > 0 && !p.curve.is_empty() {
-        prune_candidates(out, &candidate_steps(&p.curve, config.run.candidates))?;
+        prune_candidates(dir, &candidate_steps(&p.curve, config.run.candidates))?;
         let rounds = config.run.selection_rounds;
         if options.progress || options.bar.is_some() {
             eprintln!("{}selecting among the best {} test rounds' checkpoints: {rounds} new rounds each", options.bar.as_ref().map(|b| b.prefix()).unwrap_or_default(), config.run.candidates);
         }
-        let (candidates, chosen) = select(config, env, out, rounds, options.progress)
+        let (candidates, chosen) = select(config, env, dir, rounds, options.progress)
             .with_context(|| format!("training finished and is saved in {}, but selecting among its candidates failed (again: `quaid select {}`)", out.display(), out.display()))?;
         summary.selected = Some(candidates[chosen].retest.clone());
     }
-    std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
+    std::fs::write(dir.summary(), serde_json::to_string_pretty(&summary)?)?;
     Ok(summary)
 }
 

@@ -233,7 +233,7 @@ fn rss_kib(pid: u32) -> u64 {
 }
 
 /// A scaled soak: `quaid train` driving `quaid twin` through Mosquitto. Neither process's memory
-/// grows by 10 % or more over the 30 s after the replay buffer is full and updates have begun.
+/// floor grows by 10 % or more over the 30 s after the replay buffer is full and updates have begun.
 /// `QUAID_SOAK_S=3600` soaks an hour instead, printing both RSS every minute (RELIABILITY.md).
 #[test]
 fn a_soak_through_mosquitto_holds_both_processes_memory_steady() {
@@ -255,21 +255,30 @@ fn a_soak_through_mosquitto_holds_both_processes_memory_steady() {
         assert!(Instant::now() < deadline, "the soak did not get going: {} episodes in 90 s", rows());
         std::thread::sleep(Duration::from_millis(100));
     }
-    let early = (rss_kib(trainer.id()), rss_kib(twin.id()));
+    // RSS rises and falls by a few MB with each checkpoint and plot (measured: 31 → 35 → 31 MB
+    // over two minutes): a leak raises the floor, so the floors of the first and the last 10 s
+    // are compared, sampled 4× a second.
     let began = Instant::now();
+    let (mut samples, mut reported) = (Vec::new(), 0);
     while began.elapsed() < Duration::from_secs(soak_s) {
-        std::thread::sleep(Duration::from_secs(soak_s.min(60)));
-        if soak_s > 60 {
+        std::thread::sleep(Duration::from_millis(250));
+        samples.push((began.elapsed().as_secs_f64(), rss_kib(trainer.id()), rss_kib(twin.id())));
+        if soak_s > 60 && began.elapsed().as_secs() / 60 > reported {
+            reported = began.elapsed().as_secs() / 60;
             eprintln!("soak {:>5.0} s: RSS trainer {} KiB, twin {} KiB, {} training episodes", began.elapsed().as_secs_f64(), rss_kib(trainer.id()), rss_kib(twin.id()), rows());
         }
     }
-    let late = (rss_kib(trainer.id()), rss_kib(twin.id()));
+    let floor = |from: f64, to: f64| {
+        let window = samples.iter().filter(|s| (from..to).contains(&s.0));
+        window.fold((u64::MAX, u64::MAX), |(t, w), s| (t.min(s.1), w.min(s.2)))
+    };
+    let (early, late) = (floor(0.0, 10.0), floor(soak_s as f64 - 10.0, f64::INFINITY));
     let steps = std::fs::read_to_string(dir.join("run/episodes.csv")).unwrap().lines().count();
     signal(&trainer, "INT");
     exit_within(&mut trainer, Duration::from_secs(10));
     signal(&twin, "TERM");
     exit_within(&mut twin, WAIT);
-    eprintln!("RSS trainer {} → {} KiB, twin {} → {} KiB over {soak_s} s ({steps} episode rows)", early.0, late.0, early.1, late.1);
+    eprintln!("RSS floor trainer {} → {} KiB, twin {} → {} KiB over {soak_s} s ({steps} episode rows)", early.0, late.0, early.1, late.1);
     assert!(steps > 20, "the soak hardly ran: {steps} episodes");
     assert!((late.0 as f64) < 1.1 * early.0 as f64, "the trainer grew from {} to {} KiB", early.0, late.0);
     assert!((late.1 as f64) < 1.1 * early.1 as f64, "the twin grew from {} to {} KiB", early.1, late.1);
