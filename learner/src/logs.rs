@@ -24,7 +24,7 @@ pub fn curve_panels(runs: &[(String, Vec<TestRound>)]) -> Vec<Panel> {
     panels
 }
 
-/// A run's learning curve as `learning_curve.svg` and `.png` in `dir`.
+/// A run's learning curve drawn as `stem.svg` and `stem.png` (`RunDir::learning_curve`).
 pub fn learning_curve(stem: &Path, rounds: &[TestRound]) -> Result<[std::path::PathBuf; 2]> {
     crate::plot::curves(stem, "training steps", &curve_panels(&[("run".into(), rounds.to_vec())]))
 }

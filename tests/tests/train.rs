@@ -369,7 +369,7 @@ fn training_through_mosquitto_to_the_twin_is_the_in_process_run() {
     let rounds = quaid_learner::logs::read_tests(&remote.join("tests.csv")).unwrap();
     let redrawn = out_dir("curve-redrawn");
     std::fs::create_dir_all(&redrawn).unwrap();
-    quaid_learner::logs::learning_curve(&redrawn, &rounds).unwrap();
+    quaid_learner::logs::learning_curve(&quaid_learner::RunDir::new(&redrawn).learning_curve(), &rounds).unwrap();
     for f in ["learning_curve.svg", "learning_curve.png"] {
         assert_eq!(std::fs::read(redrawn.join(f)).unwrap(), std::fs::read(remote.join(f)).unwrap(), "{f}");
     }
