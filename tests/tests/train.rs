@@ -828,3 +828,21 @@ fn same_runs_then_remove(other: PathBuf, a: PathBuf, b: PathBuf) {
         std::fs::remove_dir_all(d).ok();
     }
 }
+
+/// Ctrl-C reaches every state that steps the robot, not only training: a test round or the
+/// selection at the end (1500 steps, 75 s on the robot) stops at its next step too.
+#[test]
+fn a_stop_ends_any_episode_at_its_next_step() {
+    let config = config(TWIN_SHORT);
+    let link = open_link(&config.link, seeded_twin(&config)).unwrap();
+    let mut env = RobotEnv::new(link, &config, &quaid_learner::twin::robot_config(&config).unwrap(), Duration::from_secs(2)).unwrap();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    env.stop_on(stop.clone());
+    env.reset(EpisodeKind::Test { offset_rad: 0.0 }).unwrap();
+    let action = vec![0.0; env.act_dim()];
+    env.step(&action).unwrap();
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let err = env.step(&action).unwrap_err();
+    assert!(matches!(err.downcast_ref::<quaid_learner::LearnerError>(), Some(quaid_learner::LearnerError::Stopped)), "{err:#}");
+    assert!(env.reset(EpisodeKind::Test { offset_rad: 0.0 }).is_err());
+}

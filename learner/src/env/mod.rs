@@ -133,7 +133,7 @@ pub struct RobotEnv {
     outage_limit: Duration,
     /// Who is waited for in an outage (`link.robot`), for the progress lines.
     robot_name: String,
-    /// Set to stop (Ctrl-C): an outage being ridden out ends with [`LearnerError::Stopped`].
+    /// Set to stop (Ctrl-C): the next step, reset or outage attempt ends with [`LearnerError::Stopped`].
     stop: Option<Arc<AtomicBool>>,
     clock: Instant,
 }
@@ -239,10 +239,18 @@ impl RobotEnv {
         })
     }
 
-    /// Stops riding out an outage once `flag` is set (the flag Ctrl-C sets): the wait ends with
-    /// [`LearnerError::Stopped`] within a telemetry timeout.
+    /// Stops at the next step, reset or attempt to reach a silent robot once `flag` is set (the
+    /// flag Ctrl-C sets), with [`LearnerError::Stopped`]: within a control period, or a telemetry
+    /// timeout while the robot is silent.
     pub fn stop_on(&mut self, flag: Arc<AtomicBool>) {
         self.stop = Some(flag);
+    }
+
+    fn check_stop(&self) -> Result<()> {
+        match &self.stop {
+            Some(flag) if flag.load(Ordering::Relaxed) => Err(LearnerError::Stopped.into()),
+            _ => Ok(()),
+        }
     }
 
 
@@ -276,9 +284,7 @@ impl RobotEnv {
         let began = Instant::now();
         let mut reported: Option<Instant> = None;
         loop {
-            if self.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed)) {
-                return Err(LearnerError::Stopped.into());
-            }
+            self.check_stop()?;
             // Say at once, then every few seconds, what is waited for and for how long it will be.
             if reported.is_none_or(|r| r.elapsed() >= WAIT_REPORT_EVERY) {
                 reported = Some(Instant::now());
@@ -407,6 +413,7 @@ impl Environment for RobotEnv {
     }
 
     fn reset(&mut self, kind: EpisodeKind) -> Result<Vec<f32>> {
+        self.check_stop()?;
         // One exchange gives the current pose (and keeps the servos where they are). An outage
         // here is marked in the episode it delayed.
         let (inbound, outage) = self.exchange_through_outages()?;
@@ -427,6 +434,9 @@ impl Environment for RobotEnv {
     }
 
     fn step(&mut self, action: &[f32]) -> Result<Step> {
+        // Every step, whoever acts (training, a test round, the selection at the end): a test
+        // round on the robot is 1500 steps, 75 s.
+        self.check_stop()?;
         let mut step = self.step_inner(action)?;
         if std::mem::take(&mut self.state.outage_at_reset) {
             *step.metrics.last_mut().expect("`outages` is the last metric") += 1.0;
