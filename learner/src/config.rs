@@ -261,6 +261,12 @@ impl TrainConfig {
         c
     }
 
+    /// The run's frozen GRU encoder for observations of `obs_dim`: random from a seed derived
+    /// from the run's, so that a saved policy's is rebuilt the same wherever it is loaded.
+    pub fn encoder(&self, obs_dim: usize, device: &quaid_models::burn::prelude::Device) -> quaid_models::GruEncoder {
+        self.encoder.init(obs_dim, self.seed ^ 0x6e7c_0de7, device)
+    }
+
     /// Total training steps (the budget).
     pub fn total_steps(&self) -> u64 {
         (self.run.episodes * self.run.episode_steps) as u64

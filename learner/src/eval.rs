@@ -41,7 +41,7 @@ pub fn load_policy(config: &TrainConfig, env: &dyn Environment, checkpoint: &Pat
     let checkpoint = &crate::checkpoint::verified(checkpoint)?;
     let device = Device::flex();
     let obs_dim = env.obs_dim();
-    let encoder = config.encoder.init(obs_dim, config.seed ^ 0x6e7c_0de7, &device);
+    let encoder = config.encoder(obs_dim, &device);
     let encoder = encoder.load(&checkpoint.join("encoder.bpk")).with_context(|| format!("loading the encoder of {}", checkpoint.display()))?;
     let actor = td3::load_actor(&config.td3, obs_dim + encoder.hidden(), env.act_dim(), checkpoint, &device)
         .with_context(|| format!("loading the actor of {} (does it match the run's config.toml?)", checkpoint.display()))?;

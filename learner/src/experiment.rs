@@ -24,7 +24,7 @@ use crate::course::{Course, FollowConfig};
 use crate::episode::TestRound;
 use crate::plot::Panel;
 use crate::report::metric;
-use crate::twin::{open_link, robot_config, twin_config};
+use crate::twin::{open_env, twin_config};
 use crate::validate::{SteeringWalker, Validation, follow};
 use crate::{RobotEnv, TrainOptions, train};
 
@@ -247,8 +247,7 @@ pub fn report_only(config: &ExperimentConfig, base_dir: &Path, out: &Path, quick
 fn one_run(config: &ExperimentConfig, strategy: &Strategy, seed: u64, train_config: &TrainConfig, dir: &Path, max_time_s: f64, bar: &ProgressBar, stop: Option<Arc<AtomicBool>>) -> Result<RunResult> {
     let total = train_config.total_steps();
     if !finished(dir, total) {
-        let link = open_link(train_config, twin_config(train_config)?).context("opening the link to the twin")?;
-        let mut env = RobotEnv::new(link, train_config, &robot_config(train_config)?, train_config.link.telemetry_timeout())?;
+        let mut env = open_env(train_config, twin_config(train_config)?)?;
         if let Some(stop) = &stop {
             env.stop_on(stop.clone());
         }
@@ -328,8 +327,7 @@ fn course_env(config: &TrainConfig, course: &Course, seed: u64) -> Result<RobotE
     let (start, yaw) = course.start();
     twin.platform.start_m = [start[0] as f32, start[1] as f32];
     twin.platform.start_yaw_rad = yaw as f32;
-    let link = open_link(config, twin).context("opening the link to the robot")?;
-    RobotEnv::new(link, config, &robot_config(config)?, config.link.telemetry_timeout())
+    open_env(config, twin)
 }
 
 /// The policy of `checkpoint` follows `course` (what `quaid validate --checkpoint` does).

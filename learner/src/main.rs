@@ -4,11 +4,11 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
-use quaid_learner::{RobotEnv, RunDir, TrainConfig, TrainOptions};
+use quaid_learner::{RunDir, TrainConfig, TrainOptions};
 use quaid_sim::report::{Summary, run_script};
 use quaid_sim::scripted::Script;
 use quaid_sim::device::{self, Clock};
-use quaid_learner::twin::{open_link, robot_config, twin_config};
+use quaid_learner::twin::{open_env, robot_config, twin_config};
 use quaid_robot::mqtt::{LinkConfig, LinkKind, TlsFiles};
 use quaid_sim::{Twin, TwinConfig};
 
@@ -452,8 +452,7 @@ fn eval(args: EvalArgs) -> Result<()> {
     twin.seed = args.seed;
     let offsets = args.heading_offsets.clone().unwrap_or_else(|| config.run.test_heading_offsets_deg.clone());
     config.run.test_heading_offsets_deg = offsets.clone();
-    let link = open_link(&config, twin).context("opening the link to the robot")?;
-    let mut env = RobotEnv::new(link, &config, &robot_config(&config)?, config.link.telemetry_timeout())?;
+    let mut env = open_env(&config, twin)?;
     let result = quaid_learner::evaluate(&config, &mut env, &args.checkpoint, &offsets, args.episodes)?;
     for (i, r) in result.rounds.iter().enumerate() {
         println!("round {i}: {}", describe(r));
@@ -472,8 +471,7 @@ fn select(run: &std::path::Path, rounds: Option<usize>, seed: u64) -> Result<()>
     anyhow::ensure!(rounds > 0, "--rounds must be at least 1 (the run's run.selection_rounds is 0)");
     let mut twin = twin_config(&config)?;
     twin.seed = seed;
-    let link = open_link(&config, twin).context("opening the link to the robot")?;
-    let mut env = RobotEnv::new(link, &config, &robot_config(&config)?, config.link.telemetry_timeout())?;
+    let mut env = open_env(&config, twin)?;
     let (candidates, chosen) = quaid_learner::select(&config, &mut env, &run, rounds, true)?;
     let c = &candidates[chosen];
     println!("selected the candidate after step {} (test return {:.2}): over {rounds} new rounds {}", c.retest.after_step, c.test.mean_return, describe(&c.retest));
@@ -527,8 +525,7 @@ fn train(args: TrainArgs) -> Result<()> {
     if config.action.mode == quaid_learner::config::ActionMode::Gait {
         config.gait = config.gait.for_robot(&robot)?;
     }
-    let link = open_link(&config, twin).context("opening the link to the robot")?;
-    let mut env = RobotEnv::new(link, &config, &robot, config.link.telemetry_timeout())?;
+    let mut env = open_env(&config, twin)?;
     let on = match config.link.kind {
         LinkKind::InProcess => "the in-process twin".to_string(),
         LinkKind::Mqtt => format!("robot `{}` via {}", config.link.robot, config.link.broker),

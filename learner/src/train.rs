@@ -125,7 +125,7 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, dir: &RunDir, options: &
     ensure!(!config.run.mirror || env.mirror().is_some(), "run.mirror = true, but this environment has no left-right mirror map");
     let device = quaid_models::burn::prelude::Device::flex();
     let (obs_dim, act_dim, stride) = (env.obs_dim(), env.act_dim(), env.stride_actions());
-    let encoder = config.encoder.init(obs_dim, config.seed ^ 0x6e7c_0de7, &device);
+    let encoder = config.encoder(obs_dim, &device);
     let state_dim = obs_dim + encoder.hidden();
     let mut td3 = Td3::new(config.td3.clone(), state_dim, act_dim, config.seed, &device);
     let mut replay = Replay::new(config.run.replay_capacity, state_dim, act_dim);

@@ -28,6 +28,13 @@ pub fn robot_config(config: &TrainConfig) -> Result<RobotConfig> {
     })
 }
 
+/// The environment over the link `[link]` picks (the in-process twin built from `twin`, or the
+/// robot over MQTT), for the robot the configuration names.
+pub fn open_env(config: &TrainConfig, twin: TwinConfig) -> Result<crate::RobotEnv> {
+    let link = open_link(config, twin).context("opening the link to the robot")?;
+    crate::RobotEnv::new(link, config, &robot_config(config)?, config.link.telemetry_timeout())
+}
+
 /// Opens the link `[link]` picks: the in-process twin built from `twin`, or an MQTT connection
 /// to the robot (then `twin` is not used: the robot is wherever the broker says).
 pub fn open_link(config: &TrainConfig, twin: TwinConfig) -> Result<Box<dyn Link + Send>> {
