@@ -182,8 +182,9 @@ impl Agent for SteeringWalker {
         let forward = 1.0 - (1.0 - self.forward_min) * turn.abs() / self.max_turn;
         let action = |scale: f32| ((scale - 1.0) / self.stride_modulation).clamp(-1.0, 1.0);
         let mut a = vec![0.0; self.actions];
-        a[quaid_robot::NUM_SERVOS] = action(forward + turn);
-        a[quaid_robot::NUM_SERVOS + 1] = action(forward - turn);
+        let [left, right] = crate::env::STRIDE_ACTIONS;
+        a[left] = action(forward + turn);
+        a[right] = action(forward - turn);
         a
     }
     fn learn(&mut self, _: &[f32], _: &[f32], _: f32, _: &[f32], _: bool) -> Result<()> {

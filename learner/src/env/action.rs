@@ -11,6 +11,9 @@ use crate::config::ActionMode;
 pub(super) const NOMINAL_PERIOD_S: f64 = 0.05;
 
 /// Actions per step: eight servo targets; in gait mode two stride scales more.
+/// Gait mode's two actions after the eight servo residuals: the left and the right stride.
+pub const STRIDE_ACTIONS: [usize; 2] = [NUM_SERVOS, NUM_SERVOS + 1];
+
 pub fn act_dim(mode: ActionMode) -> usize {
     match mode {
         ActionMode::Direct => NUM_SERVOS,
@@ -27,7 +30,7 @@ impl RobotEnv {
             None => std::array::from_fn(|i| (a.range as f32 * f[i]).clamp(-1.0, 1.0)),
             Some(gait) => {
                 let m = a.stride_modulation;
-                let base = gait.targets(self.state.phase, [1.0 + m * f64::from(f[NUM_SERVOS]), 1.0 + m * f64::from(f[NUM_SERVOS + 1])]);
+                let base = gait.targets(self.state.phase, STRIDE_ACTIONS.map(|i| 1.0 + m * f64::from(f[i])));
                 std::array::from_fn(|i| (base[i] + a.residual as f32 * f[i]).clamp(-1.0, 1.0))
             }
         }

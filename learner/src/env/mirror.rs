@@ -71,8 +71,9 @@ impl Mirror {
         }
         if mode == ActionMode::Gait {
             // The left and right stride scales swap.
-            action.push(NUM_SERVOS + 1, 1.0, 0.0);
-            action.push(NUM_SERVOS, 1.0, 0.0);
+            let [left, right] = super::STRIDE_ACTIONS;
+            action.push(right, 1.0, 0.0);
+            action.push(left, 1.0, 0.0);
         }
 
         let mut map = Affine::new(Vec::new(), Vec::new(), Vec::new());

@@ -22,7 +22,7 @@ mod mirror;
 mod observation;
 mod reward;
 
-pub use action::act_dim;
+pub use action::{STRIDE_ACTIONS, act_dim};
 pub use mirror::{Affine, Mirror};
 use action::NOMINAL_PERIOD_S;
 use reward::{CM_PER_M, StepMeasures, metric_row};
@@ -373,7 +373,7 @@ impl Environment for RobotEnv {
     }
 
     fn stride_actions(&self) -> Option<[usize; 2]> {
-        self.gait.as_ref().map(|_| [NUM_SERVOS, NUM_SERVOS + 1])
+        self.gait.as_ref().map(|_| STRIDE_ACTIONS)
     }
 
     fn set_heading(&mut self, heading_rad: f64) -> Result<()> {
@@ -439,7 +439,8 @@ impl Environment for RobotEnv {
         self.check_stop()?;
         let mut step = self.step_inner(action)?;
         if std::mem::take(&mut self.state.outage_at_reset) {
-            *step.metrics.last_mut().expect("`outages` is the last metric") += 1.0;
+            let outages = ROBOT_METRICS.iter().position(|(n, _)| *n == "outages").expect("an outages metric");
+            step.metrics[outages] += 1.0;
         }
         Ok(step)
     }
