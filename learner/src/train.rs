@@ -349,6 +349,10 @@ struct Explorer<'a> {
 impl Agent for Explorer<'_> {
     fn act(&mut self, state: &[f32]) -> Vec<f32> {
         if *self.step < self.config.run.warmup_steps as u64 {
+            let sigma = self.config.run.warmup_sigma as f32;
+            if sigma > 0.0 {
+                return (0..self.act_dim).map(|_| (sigma * self.rng.sample::<f32, _>(rand_distr::StandardNormal)).clamp(-1.0, 1.0)).collect();
+            }
             return (0..self.act_dim).map(|_| self.rng.random_range(-1.0..=1.0)).collect();
         }
         let run = &self.config.run;
