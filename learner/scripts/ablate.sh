@@ -4,7 +4,7 @@
 # `quaid summarize`. Runs that already finished are kept, so a stopped study continues.
 #
 #   learner/scripts/ablate.sh STEPS OUT "SEEDS" CONFIG...
-#   learner/scripts/ablate.sh 60000 runs/ablation "0 1" default learner/configs/paper-direct.toml
+#   learner/scripts/ablate.sh 60000 runs/ablation "0 1" default learner/configs/paper-normal.toml
 #
 # CONFIG "default" is the embedded configuration; a run is OUT/<config name>-seed<N>.
 set -euo pipefail

@@ -331,9 +331,9 @@ mod tests {
         assert_eq!((c.run.episodes, c.run.episode_steps), (600, 500));
         assert_eq!(c.heading, HeadingConfig::Normal { sigma_deg: 45.0 });
         assert_eq!(c.action.filter, 0.5);
-        // Ours: the heading weight 1.0 (README "Making it walk"); paper-direct.toml has the paper's.
+        // Ours: the heading weight 1.0 (README "Making it walk"); paper-*.toml have the paper's.
         assert_eq!((c.reward.distance, c.reward.yaw_change, c.reward.yaw, c.reward.roll, c.reward.current), (1.0, 1.0, 1.0, 0.1, 1.0));
-        let p = TrainConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-direct.toml")).unwrap();
+        let p = TrainConfig::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-normal.toml")).unwrap();
         assert_eq!((p.reward.distance, p.reward.yaw_change, p.reward.yaw, p.reward.roll, p.reward.current), (1.0, 1.0, 0.1, 0.1, 1.0));
         assert_eq!((p.reward.current_per_servo_a, p.action.mode, p.observation.filtered_action, p.observation.clock), (0.0, ActionMode::Direct, false, false));
     }
@@ -378,15 +378,17 @@ mod tests {
         let policies = std::fs::read_dir(root.join("results/policies")).unwrap().map(|e| e.unwrap().path());
         let files = dirs.iter().flat_map(|d| std::fs::read_dir(root.join(d)).unwrap().map(|e| e.unwrap().path())).chain(policies.map(|p| p.join("config.toml")));
         for path in files {
-            // (experiment.toml is the experiment's own format.)
-            if path.extension().is_some_and(|e| e == "toml") && !path.ends_with("experiment.toml") {
+            // (*experiment.toml is the experiment's own format.)
+            if path.extension().is_some_and(|e| e == "toml") && !path.to_string_lossy().ends_with("experiment.toml") {
                 TrainConfig::load(&path).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
             }
         }
+        // The paper's three in its formulation (direct joint actions), the gait extension's beside them.
         for s in ["yaw", "uniform", "normal"] {
-            let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("configs/paper-{s}.toml"));
-            let c = TrainConfig::load(&path).unwrap();
-            assert_eq!(c.heading.name(), s);
+            for (prefix, mode) in [("paper", ActionMode::Direct), ("gait", ActionMode::Gait)] {
+                let c = TrainConfig::load(&root.join(format!("configs/{prefix}-{s}.toml"))).unwrap();
+                assert_eq!((c.heading.name(), c.action.mode), (s, mode), "{prefix}-{s}.toml");
+            }
         }
     }
 }

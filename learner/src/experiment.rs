@@ -135,6 +135,11 @@ impl ExperimentConfig {
         }
         table.insert("seed".into(), toml::Value::Integer(seed as i64));
         let mut config = TrainConfig::from_toml_str(&toml::to_string(&table)?, &origin)?;
+        // Runs trained side by side share the cores: each fused update on one thread (the
+        // same numbers as on two: the batch's halves are summed in the same fixed order).
+        if self.jobs > 1 {
+            config.td3.threads = 1;
+        }
         // The run saves the twin's resolved settings, not just the file's overrides.
         let twin = twin_config(&config)?;
         config.twin = toml::Table::try_from(&twin).context("re-encoding the twin configuration")?;

@@ -61,7 +61,7 @@ fn eval_names_what_is_wrong_with_its_checkpoint_or_output_before_it_runs() {
     let err = fails(&["eval", "--checkpoint", &path("checkpoints/empty")]);
     assert!(err.contains("holds no checkpoint (no actor.bpk)"), "{err}");
     // An output nobody could write: refused before the evaluation, not after it.
-    let err = fails(&["eval", "--checkpoint", "learner/results/policies/paper-normal", "--json", &path("no/such/folder/eval.json")]);
+    let err = fails(&["eval", "--checkpoint", "learner/results/policies/gait-normal", "--json", &path("no/such/folder/eval.json")]);
     assert!(err.contains("cannot write") && err.contains("does not exist"), "{err}");
     let err = fails(&["train", "--resume", &path("no-such-run")]);
     assert!(err.contains("--resume") && err.contains("does not exist"), "{err}");

@@ -406,7 +406,7 @@ fn a_lost_robot_stops_the_run_with_a_clear_error_and_keeps_what_was_learned() {
 #[test]
 fn the_shipped_policies_still_walk() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../learner/results/policies");
-    for strategy in ["paper-yaw", "paper-uniform", "paper-normal"] {
+    for strategy in ["gait-yaw", "gait-uniform", "gait-normal"] {
         let dir = root.join(strategy);
         let config = TrainConfig::load(&dir.join("config.toml")).unwrap();
         let mut twin = quaid_learner::twin::twin_config(&config).unwrap();
@@ -422,7 +422,7 @@ fn the_shipped_policies_still_walk() {
 #[test]
 fn a_shipped_policy_follows_the_line_and_the_quasi_circle() {
     use quaid_learner::course::{Course, FollowConfig};
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../learner/results/policies/paper-normal");
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../learner/results/policies/gait-normal");
     let config = TrainConfig::load(&dir.join("config.toml")).unwrap();
     // (course, heading period, most cross-track error allowed): measured (the policy shipped on
     // 2026-12-15) the line in 6.7 s, 0.09 m off it at most; the circle in 20.4 s, 0.29 m off at
@@ -471,7 +471,7 @@ fn a_scripted_steering_walker_follows_every_course() {
         assert!(headings >= (v.time_s / 5.0) as usize && headings >= course.waypoints.len() - 1, "{name}: {headings} headings in {} s", v.time_s);
     }
     // A configuration it cannot steer is refused by name.
-    let direct = TrainConfig::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../learner/configs/paper-direct.toml")).unwrap();
+    let direct = TrainConfig::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../learner/configs/paper-normal.toml")).unwrap();
     let err = quaid_learner::validate::SteeringWalker::new(&direct).err().unwrap().to_string();
     assert!(err.contains("action.mode"), "{err}");
 }
