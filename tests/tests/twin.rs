@@ -814,7 +814,7 @@ fn the_lite_robot_keeps_its_servos_at_or_below_sixty_percent_of_stall() {
     assert!((total - 407.2).abs() < 0.1, "{total} g");
     assert!(model.standing_warning().is_none(), "{:?}", model.standing_warning());
     eprintln!("statics standing, N·m: quaid-lite {:.3?}, quaid {:.3?}", model.standing_torque_nm, RobotModel::builtin().standing_torque_nm);
-    // Measured (seed 0): standing 6-11 %, the trot's peak 1 s mean 29-42 % (a knee), 1.83 m in
+    // Measured (seed 0): standing 7-17 %, the trot's peak 1 s mean 33-45 % (a knee), 1.68 m in
     // 8 s; the shipped robot with the same envelope: 89 % (a knee), 0.31 m (README, "The twin").
     let [stand, gait] = stand_and_gait(&lite(""), &model).unwrap();
     eprint!("quaid-lite, dc_motor:\n{}", table(&stand, &gait));
