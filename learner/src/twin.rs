@@ -6,7 +6,7 @@
 use anyhow::{Context, Result};
 use quaid_robot::mqtt::{LinkKind, MqttLink};
 use quaid_robot::{Link, RobotConfig};
-use quaid_sim::{RobotModel, Twin, TwinConfig};
+use quaid_sim::{Twin, TwinConfig};
 
 use crate::TrainConfig;
 
@@ -22,10 +22,7 @@ pub fn twin_config(config: &TrainConfig) -> Result<TwinConfig> {
 /// builtin; legs it leaves out are measured from its URDF. The gait-prior mode needs it on
 /// hardware too.
 pub fn robot_config(config: &TrainConfig) -> Result<RobotConfig> {
-    Ok(match twin_config(config)?.robot_config_path() {
-        Some(path) => RobotModel::load(&path)?.config,
-        None => RobotConfig::builtin(),
-    })
+    Ok(twin_config(config)?.robot_model()?.config)
 }
 
 /// The environment over the link `[link]` picks (the in-process twin built from `twin`, or the

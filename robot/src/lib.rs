@@ -30,3 +30,15 @@ pub use msg::{
 pub const DEFAULT_URDF: &str = include_str!("../urdf/quaid.urdf");
 /// The shipped robot configuration (Hitec D85MG servos at 6.0 V), embedded likewise.
 pub const DEFAULT_ROBOT_CONFIG: &str = include_str!("../quaid.toml");
+
+/// The robots built in, by name (`[robot] config = "builtin:<name>"`): configuration and URDF.
+/// `quaid`: the 1.17 kg robot first shipped; `quaid-lite`: the 0.41 kg one with torque to spare.
+pub const BUILTIN_ROBOTS: [(&str, &str, &str); 2] = [
+    ("quaid", DEFAULT_ROBOT_CONFIG, DEFAULT_URDF),
+    ("quaid-lite", include_str!("../quaid-lite.toml"), include_str!("../urdf/quaid-lite.urdf")),
+];
+
+/// The built-in robot of that name: its configuration text and URDF.
+pub fn builtin_robot(name: &str) -> Option<(&'static str, &'static str)> {
+    BUILTIN_ROBOTS.iter().find(|(n, ..)| *n == name).map(|&(_, config, urdf)| (config, urdf))
+}

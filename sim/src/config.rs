@@ -36,7 +36,7 @@ pub struct TwinConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RobotSection {
-    /// "builtin" or a path to a robot configuration TOML.
+    /// "builtin" (the default robot), "builtin:<name>" or a path to a robot configuration TOML.
     pub config: String,
 }
 
@@ -345,9 +345,20 @@ impl TwinConfig {
         Ok(())
     }
 
-    /// The robot configuration file, if not the builtin one.
+    /// The robot configuration file, if not a built-in robot.
     pub fn robot_config_path(&self) -> Option<PathBuf> {
-        (self.robot.config != "builtin").then(|| quaid_robot::resolve_relative(&self.base_dir, &self.robot.config))
+        let builtin = self.robot.config == "builtin" || self.robot.config.starts_with("builtin:");
+        (!builtin).then(|| quaid_robot::resolve_relative(&self.base_dir, &self.robot.config))
+    }
+
+    /// The robot `[robot] config` names: "builtin" (the default robot), "builtin:<name>" (one of
+    /// `quaid_robot::BUILTIN_ROBOTS`) or a configuration file with the URDF it names.
+    pub fn robot_model(&self) -> Result<crate::RobotModel, SimError> {
+        match (self.robot.config.strip_prefix("builtin:"), self.robot_config_path()) {
+            (Some(name), _) => crate::RobotModel::builtin_named(name),
+            (None, Some(path)) => crate::RobotModel::load(&path),
+            (None, None) => Ok(crate::RobotModel::builtin()),
+        }
     }
 }
 

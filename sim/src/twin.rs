@@ -157,10 +157,7 @@ fn draw(rng: &mut impl Rng, [lo, hi]: [f32; 2]) -> f32 {
 impl Twin {
     /// Builds the twin the configuration describes (its robot, from the builtin or a file).
     pub fn from_config(config: TwinConfig) -> Result<Self, SimError> {
-        let model = match config.robot_config_path() {
-            Some(path) => RobotModel::load(&path)?,
-            None => RobotModel::builtin(),
-        };
+        let model = config.robot_model()?;
         Self::new(config, model)
     }
 

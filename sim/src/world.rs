@@ -132,6 +132,16 @@ impl RobotModel {
             .unwrap_or_else(|e| panic!("the embedded robot is invalid: {e}"))
     }
 
+    /// A built-in robot by name (`quaid_robot::BUILTIN_ROBOTS`).
+    pub fn builtin_named(name: &str) -> Result<Self, SimError> {
+        let Some((config, urdf)) = quaid_robot::builtin_robot(name) else {
+            let known: Vec<&str> = quaid_robot::BUILTIN_ROBOTS.iter().map(|(n, ..)| *n).collect();
+            return Err(SimError::OutOfRange { field: "robot.config".into(), value: format!("\"builtin:{name}\""), expected: format!("a built-in robot ({}) or a path", known.join(", ")) });
+        };
+        let config = RobotConfig::from_toml_str(config, &format!("<builtin robot {name}>"))?;
+        Self::new(config, urdf, &format!("<builtin urdf {name}>"), Path::new("."))
+    }
+
     /// Loads a robot configuration file and the URDF it names.
     pub fn load(config_path: &Path) -> Result<Self, SimError> {
         let config = RobotConfig::load(config_path)?;

@@ -876,3 +876,16 @@ fn a_mass_budget_that_disagrees_with_the_urdf_is_refused_naming_the_link() {
     assert!(warning.contains("_knee") && warning.contains("% of the stall torque"), "{warning}");
     assert!(RobotModel::builtin().standing_warning().is_none());
 }
+
+#[test]
+fn a_built_in_robot_by_name_is_the_file_it_was_built_from() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../robot");
+    for name in ["quaid", "quaid-lite"] {
+        let named = twin_config(&format!("[robot]\nconfig = \"builtin:{name}\"")).robot_model().unwrap();
+        let file = RobotModel::load(&dir.join(format!("{name}.toml"))).unwrap();
+        assert_eq!(named.config, file.config, "{name}");
+        assert_eq!(named.standing_torque_nm, file.standing_torque_nm, "{name}");
+    }
+    let err = twin_config("[robot]\nconfig = \"builtin:quaid-max\"").robot_model().unwrap_err().to_string();
+    assert!(err.contains("quaid-max") && err.contains("quaid-lite"), "{err}");
+}
