@@ -11,7 +11,7 @@ use anyhow::{Context, Result, bail};
 use quaid_models::{GruEncoder, Td3};
 use serde::Serialize;
 
-use crate::episode::TestRound;
+use crate::record::TestRound;
 
 /// What a checkpoint directory says about itself (`meta.json`).
 #[derive(Serialize)]

@@ -10,7 +10,8 @@ use serde::Serialize;
 
 use crate::config::TrainConfig;
 use crate::env::{EpisodeKind, Environment};
-use crate::episode::{Agent, TestRound, mean_round, run_episode};
+use crate::episode::{Agent, run_episode};
+use crate::record::{TestRound, mean_round};
 use crate::run_dir::RunDir;
 
 /// A saved policy, run without exploration.
@@ -151,7 +152,7 @@ pub fn select(config: &TrainConfig, env: &mut dyn Environment, run: &RunDir, rou
 }
 
 fn brief(r: &TestRound) -> String {
-    use crate::report::metric;
+    use crate::record::metric;
     format!("{:.2} m, |yaw error| {:.1}°", metric(r, "distance_m"), metric(r, "yaw_error_abs_rad").to_degrees())
 }
 

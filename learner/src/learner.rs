@@ -16,7 +16,7 @@ use rand::SeedableRng;
 
 use crate::checkpoint::save_checkpoint;
 use crate::config::TrainConfig;
-use crate::episode::TestRound;
+use crate::record::TestRound;
 use crate::replay::{LogMark, Replay};
 
 pub(crate) struct SyncLearner {

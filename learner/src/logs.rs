@@ -1,4 +1,4 @@
-//! The run's logs: `episodes.csv`, `tests.csv` (and reading it back), the learning curve.
+//! The run's logs: `episodes.csv`, `tests.csv` (and reading it back).
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -6,28 +6,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 
-use crate::episode::{EpisodeRecord, TestRound};
-use crate::plot::{Line, Panel};
-
-/// The learning-curve panels of one or more runs (one line each, labelled): mean test return and
-/// each test metric (reward terms `r_*` and link outages left out) against training steps.
-pub fn curve_panels(runs: &[(String, Vec<TestRound>)]) -> Vec<Panel> {
-    let names: Vec<String> = runs.iter().find_map(|(_, r)| r.first()).map(|r| r.metrics.iter().map(|(n, _)| n.clone()).collect()).unwrap_or_default();
-    let panel = |title: &str, value: &dyn Fn(&TestRound) -> f64| Panel {
-        title: title.to_string(),
-        lines: runs.iter().map(|(label, rounds)| Line { label: label.clone(), points: rounds.iter().map(|r| (r.after_step as f64, value(r))).collect() }).collect(),
-    };
-    let mut panels = vec![panel("mean test return", &|r| r.mean_return)];
-    for name in names.iter().filter(|n| !n.starts_with("r_") && *n != "outages") {
-        panels.push(panel(name, &|r| r.metrics.iter().find(|(n, _)| n == name).map_or(f64::NAN, |m| m.1)));
-    }
-    panels
-}
-
-/// A run's learning curve drawn as `stem.svg` and `stem.png` (`RunDir::learning_curve`).
-pub fn learning_curve(stem: &Path, rounds: &[TestRound]) -> Result<[std::path::PathBuf; 2]> {
-    crate::plot::curves(stem, "training steps", &curve_panels(&[("run".into(), rounds.to_vec())]))
-}
+use crate::record::{EpisodeRecord, TestRound};
 
 /// Reads a run's `tests.csv` back.
 pub fn read_tests(path: &Path) -> Result<Vec<TestRound>> {

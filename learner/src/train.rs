@@ -14,18 +14,20 @@ use std::time::Instant;
 use anyhow::{Context, Result, ensure};
 use indicatif::{ProgressBar, ProgressStyle};
 use quaid_models::Td3;
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
+use rand_distr::Normal;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{Schedule, TrainConfig};
 use crate::env::{EpisodeKind, Environment};
-use crate::episode::{Agent, TestRound, run_episode, test_round};
+use crate::episode::{run_episode, test_round};
+use crate::explorer::Explorer;
+use crate::record::TestRound;
 use crate::eval::{candidate_steps, prune_candidates, select};
 use crate::checkpoint::{write_checkpoint, write_meta};
 use crate::learner::{Learner, LearnerState, SyncLearner};
-use crate::logs::{Covered, csv, csv_resumed, learning_curve, write_episode, write_row};
+use crate::logs::{Covered, csv, csv_resumed, write_episode, write_row};
 use crate::replay::Replay;
 use crate::run_dir::RunDir;
 
@@ -43,6 +45,10 @@ pub struct TrainOptions {
     /// failure — a resumable checkpoint in `checkpoints/resume/`, `summary.json` written —
     /// with [`crate::LearnerError::Stopped`].
     pub stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+    /// Draws the learning curve after each test round: called with [`RunDir::learning_curve`]
+    /// (a stem, `.svg` and `.png` to add) and the test rounds so far. The library draws no
+    /// pictures itself; `quaid train` passes `quaid_lab::plot::draw_curve`.
+    pub draw_curve: Option<fn(&Path, &[TestRound]) -> Result<()>>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -235,7 +241,9 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, dir: &RunDir, options: &
                 let round = test_round(config, env, &encoder, &mut learner, p.episode, step, &mut episodes_csv, &metric_names)?;
                 write_row(&mut tests_csv, step, &round)?;
                 p.curve.push(round.clone());
-                learning_curve(&dir.learning_curve(), &p.curve)?;
+                if let Some(draw) = options.draw_curve {
+                    draw(&dir.learning_curve(), &p.curve)?;
+                }
                 learner.save(&dir.latest(), &encoder, step, Some(&round))?;
                 let improved = p.best.as_ref().is_none_or(|b| round.mean_return > b.mean_return);
                 if improved {
@@ -328,69 +336,6 @@ fn start_at(bar: &ProgressBar, step: u64) {
     // The estimator takes the position in only when it ticks; then its rate starts over.
     bar.tick();
     bar.reset_eta();
-}
-
-/// Training: random actions during the warm-up, then the policy plus Gaussian exploration noise.
-struct Explorer<'a> {
-    learner: &'a mut Learner,
-    step: &'a mut u64,
-    rng: &'a mut ChaCha8Rng,
-    noise: Normal<f64>,
-    act_dim: usize,
-    config: &'a TrainConfig,
-    stop: Option<&'a std::sync::atomic::AtomicBool>,
-    /// The environment's stride actions (left, right), which `run.turn_noise` steers through,
-    /// the episode's steering offset and the policy actions taken so far.
-    stride: Option<[usize; 2]>,
-    turn: f32,
-    acts: usize,
-}
-
-impl Agent for Explorer<'_> {
-    fn act(&mut self, state: &[f32]) -> Vec<f32> {
-        if *self.step < self.config.run.warmup_steps as u64 {
-            let sigma = self.config.run.warmup_sigma as f32;
-            if sigma > 0.0 {
-                return (0..self.act_dim).map(|_| (sigma * self.rng.sample::<f32, _>(rand_distr::StandardNormal)).clamp(-1.0, 1.0)).collect();
-            }
-            return (0..self.act_dim).map(|_| self.rng.random_range(-1.0..=1.0)).collect();
-        }
-        let run = &self.config.run;
-        let explore = run.exploration_noise > 0.0;
-        let mut action = self.learner.act(state);
-        if let Some([left, right]) = self.stride
-            && run.turn_noise > 0.0
-        {
-            if self.acts.is_multiple_of(run.turn_noise_hold_steps) {
-                let z: f64 = self.rng.sample(rand_distr::StandardNormal);
-                self.turn = (run.turn_noise * z) as f32;
-            }
-            action[left] += self.turn;
-            action[right] -= self.turn;
-        }
-        self.acts += 1;
-        action.into_iter().map(|a| (a + if explore { self.noise.sample(self.rng) as f32 } else { 0.0 }).clamp(-1.0, 1.0)).collect()
-    }
-
-    fn learn(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool) -> Result<()> {
-        if self.stop.is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed)) {
-            return Err(crate::LearnerError::Stopped.into());
-        }
-        // A custom environment (or a bug) handing over NaN: caught before it is stored.
-        if !r.is_finite() || !s2.iter().all(|v| v.is_finite()) {
-            return Err(crate::LearnerError::NonFinite(format!("the environment's step {} gave reward {r} and observation {s2:?}; nothing of it was stored", *self.step + 1)).into());
-        }
-        *self.step += 1;
-        self.learner.observe(s, a, r, s2, done, *self.step)
-    }
-
-    fn mirrors(&self) -> bool {
-        self.config.run.mirror
-    }
-
-    fn learn_mirrored(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool) -> Result<()> {
-        self.learner.store(s, a, r, s2, done)
-    }
 }
 
 #[cfg(test)]

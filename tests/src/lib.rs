@@ -7,7 +7,7 @@ use quaid_robot::{Link, ServoCommand};
 use quaid_sim::{StepOutput, Twin, TwinConfig};
 
 /// The link `link` picks, the twin built from `twin` when in-process (what the binary's
-/// `quaid_learner::twin::open_link` does from a training configuration).
+/// `quaid_lab::twin::open_link` does from a training configuration).
 pub fn open_link(link: &LinkConfig, twin: TwinConfig) -> Result<Box<dyn Link + Send>, Box<dyn std::error::Error>> {
     Ok(match link.kind {
         LinkKind::InProcess => Box::new(Twin::from_config(twin)?),

@@ -171,15 +171,16 @@ batch_size = 32
 "#;
 
 fn seeded_twin(config: &TrainConfig) -> quaid_sim::TwinConfig {
-    quaid_learner::twin::twin_config(config).unwrap()
+    quaid_lab::twin::twin_config(config).unwrap()
 }
 
 /// A run through the link that `config.link` picks (the in-process twin by default).
 fn twin_run(config: &TrainConfig, name: &str) -> (PathBuf, quaid_learner::RunSummary) {
     let link = open_link(&config.link, seeded_twin(config)).unwrap();
-    let mut env = RobotEnv::new(link, config, &quaid_learner::twin::robot_config(config).unwrap(), Duration::from_secs(2)).unwrap();
+    let mut env = RobotEnv::new(link, config, &quaid_lab::twin::robot_config(config).unwrap(), Duration::from_secs(2)).unwrap();
     let out = out_dir(name);
-    let summary = train(config, &mut env, &out, &TrainOptions::default()).unwrap();
+    // The learning curve drawn after each test round, as `quaid train` has it.
+    let summary = train(config, &mut env, &out, &TrainOptions { draw_curve: Some(quaid_lab::plot::draw_curve), ..Default::default() }).unwrap();
     (out, summary)
 }
 
@@ -346,7 +347,7 @@ fn two_robot_loops_feed_one_learner_service_and_both_follow_its_policy() {
 #[test]
 fn a_bad_twin_section_is_refused_naming_the_field() {
     let config = config("[twin.physics]\nphysics_hz = -5.0");
-    let err = format!("{:#}", quaid_learner::twin::twin_config(&config).unwrap_err());
+    let err = format!("{:#}", quaid_lab::twin::twin_config(&config).unwrap_err());
     assert!(err.contains("physics_hz"), "{err}");
 }
 
@@ -369,7 +370,7 @@ fn training_through_mosquitto_to_the_twin_is_the_in_process_run() {
     let rounds = quaid_learner::logs::read_tests(&remote.join("tests.csv")).unwrap();
     let redrawn = out_dir("curve-redrawn");
     std::fs::create_dir_all(&redrawn).unwrap();
-    quaid_learner::logs::learning_curve(&quaid_learner::RunDir::new(&redrawn).learning_curve(), &rounds).unwrap();
+    quaid_lab::plot::learning_curve(&quaid_learner::RunDir::new(&redrawn).learning_curve(), &rounds).unwrap();
     for f in ["learning_curve.svg", "learning_curve.png"] {
         assert_eq!(std::fs::read(redrawn.join(f)).unwrap(), std::fs::read(remote.join(f)).unwrap(), "{f}");
     }
@@ -409,19 +410,19 @@ fn the_shipped_policies_still_walk() {
     for strategy in ["paper-yaw", "paper-uniform", "paper-normal"] {
         let dir = root.join(strategy);
         let config = TrainConfig::load(&dir.join("config.toml")).unwrap();
-        let mut twin = quaid_learner::twin::twin_config(&config).unwrap();
+        let mut twin = quaid_lab::twin::twin_config(&config).unwrap();
         twin.seed = 1000;
         let link = open_link(&config.link, twin).unwrap();
-        let mut env = RobotEnv::new(link, &config, &quaid_learner::twin::robot_config(&config).unwrap(), Duration::from_secs(2)).unwrap();
+        let mut env = RobotEnv::new(link, &config, &quaid_lab::twin::robot_config(&config).unwrap(), Duration::from_secs(2)).unwrap();
         let eval = quaid_learner::evaluate(&config, &mut env, &dir, &config.run.test_heading_offsets_deg, 1).unwrap();
-        let distance = quaid_learner::report::metric(&eval.mean, "distance_m");
+        let distance = quaid_learner::record::metric(&eval.mean, "distance_m");
         assert!(distance >= 1.0, "{strategy}: {distance} m along the heading");
     }
 }
 
 #[test]
 fn a_shipped_policy_follows_the_line_and_the_quasi_circle() {
-    use quaid_learner::course::{Course, FollowConfig};
+    use quaid_lab::course::{Course, FollowConfig};
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../learner/results/policies/paper-normal");
     let config = TrainConfig::load(&dir.join("config.toml")).unwrap();
     // (course, heading period, most cross-track error allowed): measured (the policy shipped on
@@ -431,7 +432,7 @@ fn a_shipped_policy_follows_the_line_and_the_quasi_circle() {
     for (name, period_s, max_xt) in [("line", 5.0, 0.35), ("quasi_circle", 1.0, 0.45)] {
         let course = Course::load(name).unwrap();
         let follow = FollowConfig { period_s, ..Default::default() };
-        let v = quaid_learner::experiment::validate_policy(&config, &dir, &course, &follow, 60.0, 1000, 0.0).unwrap();
+        let v = quaid_lab::validate::validate_policy(&config, &dir, &course, &follow, 60.0, 1000, 0.0).unwrap();
         assert!(v.completed, "{name}: {v:?}");
         assert_eq!((v.waypoints_reached, v.interventions), (course.waypoints.len() - 1, 0), "{name}");
         assert!(v.cross_track_max_m <= max_xt, "{name}: {} m off the course", v.cross_track_max_m);
@@ -453,13 +454,13 @@ fn a_shipped_policy_follows_the_line_and_the_quasi_circle() {
 /// (`SteeringWalker`) follows all three courses on the twin at the paper's 5 s heading period.
 #[test]
 fn a_scripted_steering_walker_follows_every_course() {
-    use quaid_learner::course::{Course, FollowConfig};
+    use quaid_lab::course::{Course, FollowConfig};
     let config = TrainConfig::default();
     // Measured (seed 1000): line 25.8 s, 0.03 m off at most; quasi-circle 69.0 s, 0.09 m;
     // figure eight 125.0 s, 0.09 m; no interventions.
     for (name, max_s) in [("line", 40.0), ("quasi_circle", 100.0), ("figure_eight", 170.0)] {
         let course = Course::load(name).unwrap();
-        let v = quaid_learner::experiment::validate_walker(&config, &course, &FollowConfig::default(), 180.0, 1000, 0.0).unwrap();
+        let v = quaid_lab::validate::validate_walker(&config, &course, &FollowConfig::default(), 180.0, 1000, 0.0).unwrap();
         assert!(v.completed, "{name}: {:?}", v.stopped);
         assert_eq!((v.waypoints_reached, v.interventions), (course.waypoints.len() - 1, 0), "{name}");
         assert!(v.cross_track_max_m <= 0.15, "{name}: {} m off the course", v.cross_track_max_m);
@@ -472,7 +473,7 @@ fn a_scripted_steering_walker_follows_every_course() {
     }
     // A configuration it cannot steer is refused by name.
     let direct = TrainConfig::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../learner/configs/paper-direct.toml")).unwrap();
-    let err = quaid_learner::validate::SteeringWalker::new(&direct).err().unwrap().to_string();
+    let err = quaid_lab::validate::SteeringWalker::new(&direct).err().unwrap().to_string();
     assert!(err.contains("action.mode"), "{err}");
 }
 
@@ -492,7 +493,7 @@ fn training_through_mosquitto_rides_out_broker_restarts_and_a_frozen_broker() {
     let run_out = out.clone();
     let trainer = std::thread::spawn(move || {
         let link = open_link(&remote.link, seeded_twin(&remote)).unwrap();
-        let mut env = RobotEnv::new(link, &remote, &quaid_learner::twin::robot_config(&remote).unwrap(), remote.link.telemetry_timeout()).unwrap();
+        let mut env = RobotEnv::new(link, &remote, &quaid_lab::twin::robot_config(&remote).unwrap(), remote.link.telemetry_timeout()).unwrap();
         let summary = train(&remote, &mut env, &run_out, &TrainOptions::default());
         (summary, env.counters())
     });
@@ -541,7 +542,7 @@ fn a_broker_gone_for_good_stops_the_run_after_the_outage_limit_with_the_networks
     let run_out = out.clone();
     let trainer = std::thread::spawn(move || {
         let link = open_link(&remote.link, seeded_twin(&remote)).unwrap();
-        let mut env = RobotEnv::new(link, &remote, &quaid_learner::twin::robot_config(&remote).unwrap(), remote.link.telemetry_timeout()).unwrap();
+        let mut env = RobotEnv::new(link, &remote, &quaid_lab::twin::robot_config(&remote).unwrap(), remote.link.telemetry_timeout()).unwrap();
         train(&remote, &mut env, &run_out, &TrainOptions::default()).map(|_| ())
     });
     while std::fs::read_to_string(out.join("episodes.csv")).map_or(0, |t| t.lines().count()) < 3 {
@@ -574,7 +575,7 @@ fn a_damaged_checkpoint_is_caught_on_load_and_the_previous_one_is_used() {
     assert_eq!(verified(&latest).unwrap(), latest);
     let policy = |dir: &std::path::Path| {
         let link = open_link(&config.link, seeded_twin(&config)).unwrap();
-        let env = RobotEnv::new(link, &config, &quaid_learner::twin::robot_config(&config).unwrap(), Duration::from_secs(2)).unwrap();
+        let env = RobotEnv::new(link, &config, &quaid_lab::twin::robot_config(&config).unwrap(), Duration::from_secs(2)).unwrap();
         quaid_learner::eval::load_policy(&config, &env, dir).map(|_| ())
     };
     // One flipped byte in the actor.
@@ -640,7 +641,7 @@ fn a_finished_run_goes_on_to_a_new_total_and_a_damaged_resume_checkpoint_falls_b
         assert_eq!(first.steps, 200);
         let go_on = |steps: u64| {
             let link = open_link(&config.link, seeded_twin(&config)).unwrap();
-            let mut env = RobotEnv::new(link, &config, &quaid_learner::twin::robot_config(&config).unwrap(), Duration::from_secs(2)).unwrap();
+            let mut env = RobotEnv::new(link, &config, &quaid_lab::twin::robot_config(&config).unwrap(), Duration::from_secs(2)).unwrap();
             quaid_learner::resume(&config, &mut env, &out, &TrainOptions { steps: Some(steps), ..Default::default() })
         };
         let more = go_on(400).unwrap();
@@ -744,7 +745,7 @@ dropout_probability = 0.0
 #[test]
 fn the_twin_driven_by_mirrored_commands_walks_the_mirror_image() {
     let config = config(TWIN_EXACT);
-    let robot = quaid_learner::twin::robot_config(&config).unwrap();
+    let robot = quaid_lab::twin::robot_config(&config).unwrap();
     let env = || RobotEnv::new(open_link(&config.link, seeded_twin(&config)).unwrap(), &config, &robot, Duration::from_secs(2)).unwrap();
     let (mut a, mut b) = (env(), env());
     let m = a.mirror().unwrap().clone();
@@ -835,7 +836,7 @@ fn same_runs_then_remove(other: PathBuf, a: PathBuf, b: PathBuf) {
 fn a_stop_ends_any_episode_at_its_next_step() {
     let config = config(TWIN_SHORT);
     let link = open_link(&config.link, seeded_twin(&config)).unwrap();
-    let mut env = RobotEnv::new(link, &config, &quaid_learner::twin::robot_config(&config).unwrap(), Duration::from_secs(2)).unwrap();
+    let mut env = RobotEnv::new(link, &config, &quaid_lab::twin::robot_config(&config).unwrap(), Duration::from_secs(2)).unwrap();
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     env.stop_on(stop.clone());
     env.reset(EpisodeKind::Test { offset_rad: 0.0 }).unwrap();

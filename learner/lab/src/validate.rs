@@ -1,5 +1,6 @@
-//! Trajectory validation (what `quaid validate` does): a saved policy follows a course, its
-//! heading set by the [`HeadingController`] through the same environment the trainer uses.
+//! Trajectory validation (what `quaid validate` does): a saved policy (or the scripted steering
+//! walker) follows a course on the twin, its heading set by the [`HeadingController`] through
+//! the same environment the trainer uses.
 
 use std::io::Write;
 use std::path::Path;
@@ -7,11 +8,14 @@ use std::path::Path;
 use anyhow::{Context, Result, bail, ensure};
 use serde::{Deserialize, Serialize};
 
-use crate::config::{ActionMode, TrainConfig};
-use crate::course::{Course, Decision, FollowConfig, HeadingController};
-use crate::env::{EpisodeKind, Environment};
-use crate::episode::Agent;
+use quaid_learner::config::{ActionMode, TrainConfig};
+use quaid_learner::env::{EpisodeKind, Environment};
+use quaid_learner::episode::Agent;
+use quaid_learner::RobotEnv;
 use quaid_models::GruEncoder;
+
+use crate::course::{Course, Decision, FollowConfig, HeadingController};
+use crate::twin::{open_env, twin_config};
 
 /// One control step of a validation run.
 #[derive(Clone, Debug, Serialize)]
@@ -144,6 +148,33 @@ pub fn follow(env: &mut dyn Environment, encoder: &GruEncoder, agent: &mut dyn A
     })
 }
 
+/// The twin of `config` with its robot at the course's start, facing the first waypoint (on
+/// hardware a person puts it there: the twin settings are not used).
+fn course_env(config: &TrainConfig, course: &Course, seed: u64) -> Result<RobotEnv> {
+    let mut twin = twin_config(config)?;
+    twin.seed = seed;
+    let (start, yaw) = course.start();
+    twin.platform.start_m = [start[0] as f32, start[1] as f32];
+    twin.platform.start_yaw_rad = yaw as f32;
+    open_env(config, twin)
+}
+
+/// The policy of `checkpoint` follows `course` (what `quaid validate --checkpoint` does).
+pub fn validate_policy(config: &TrainConfig, checkpoint: &Path, course: &Course, follow_config: &FollowConfig, max_time_s: f64, seed: u64, frame_every_s: f64) -> Result<Validation> {
+    let mut env = course_env(config, course, seed)?;
+    let (encoder, actor, device) = quaid_learner::eval::load_policy(config, &env, checkpoint)?;
+    follow(&mut env, &encoder, &mut quaid_learner::eval::Policy(&actor, &device), course.clone(), follow_config.clone(), max_time_s, frame_every_s)
+}
+
+/// The scripted steering walker follows `course` (what `quaid validate --walker` does).
+pub fn validate_walker(config: &TrainConfig, course: &Course, follow_config: &FollowConfig, max_time_s: f64, seed: u64, frame_every_s: f64) -> Result<Validation> {
+    let mut walker = SteeringWalker::new(config)?;
+    let mut env = course_env(config, course, seed)?;
+    let device = quaid_models::burn::prelude::Device::flex();
+    let encoder = config.encoder.init(Environment::obs_dim(&env), 0, &device);
+    follow(&mut env, &encoder, &mut walker, course.clone(), follow_config.clone(), max_time_s, frame_every_s)
+}
+
 /// A scripted walker that steers: the reference gait without a residual, the stride of each side
 /// set from the observed yaw error (the outer side longer, the inner side shorter or backwards).
 /// It validates the validation — courses, heading controller, metrics — without a learned
@@ -182,7 +213,7 @@ impl Agent for SteeringWalker {
         let forward = 1.0 - (1.0 - self.forward_min) * turn.abs() / self.max_turn;
         let action = |scale: f32| ((scale - 1.0) / self.stride_modulation).clamp(-1.0, 1.0);
         let mut a = vec![0.0; self.actions];
-        let [left, right] = crate::env::STRIDE_ACTIONS;
+        let [left, right] = quaid_learner::env::STRIDE_ACTIONS;
         a[left] = action(forward + turn);
         a[right] = action(forward - turn);
         a

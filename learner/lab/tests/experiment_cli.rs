@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn quaid(args: &[&str]) -> std::process::Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_quaid")).args(args).current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/..")).env("RUST_BACKTRACE", "0").output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_quaid")).args(args).current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/../..")).env("RUST_BACKTRACE", "0").output().unwrap();
     assert!(out.status.success(), "quaid {args:?}: {}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
     out
 }

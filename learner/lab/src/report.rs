@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 
-use crate::episode::TestRound;
+use quaid_learner::TestRound;
+use quaid_learner::record::metric;
 
 /// What one finished run says about itself.
 #[derive(Clone, Debug)]
@@ -25,7 +26,7 @@ pub struct RunFigures {
 
 impl RunFigures {
     pub fn load(dir: &Path) -> Result<Self> {
-        let run = crate::RunDir::new(dir);
+        let run = quaid_learner::RunDir::new(dir);
         let read = |path: PathBuf| std::fs::read_to_string(&path).with_context(|| format!("{} has no {}: is it a finished run?", dir.display(), path.file_name().unwrap_or_default().display()));
         let summary: serde_json::Value = serde_json::from_str(&read(run.summary())?).with_context(|| format!("{}", run.summary().display()))?;
         let round = |v: &serde_json::Value, what: &str| -> Result<TestRound> {
@@ -60,11 +61,6 @@ impl RunFigures {
             falls_per_episode: if n > 0.0 { sum / n } else { f64::NAN },
         })
     }
-}
-
-/// A metric of a test round by name (NaN when absent).
-pub fn metric(r: &TestRound, name: &str) -> f64 {
-    r.metrics.iter().find(|(n, _)| n == name).map_or(f64::NAN, |(_, v)| *v)
 }
 
 fn mean_sd(values: &[f64]) -> String {

@@ -3,7 +3,7 @@
 //! off, as it writes none of these logs) gives byte-identical `episodes.csv`, `updates.csv` and
 //! `tests.csv` to those recorded in `tests/data/pin/<cpu>/`. A change that must move a number
 //! records them again and says why in its commit: `QUAID_PIN_RECORD=1 cargo test -p
-//! quaid-learner --test pin_cli`.
+//! quaid-lab --test pin_cli`.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -28,7 +28,7 @@ fn cpu_kind() -> &'static str {
 }
 
 fn pins() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/pin")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/pin")
 }
 
 /// The first line where `got` and `want` differ, shown.

@@ -10,6 +10,8 @@ use anyhow::{Result, anyhow};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use quaid_learner::record::TestRound;
+
 use crate::course::{Course, PLATFORM_M};
 
 /// One line of a panel: a label for the legend and its (x, y) points (non-finite ones skipped).
@@ -169,6 +171,31 @@ fn label(v: f64) -> String {
         a if a >= 10.0 => format!("{v:.0}"),
         _ => format!("{}", (v * 100.0).round() / 100.0 + 0.0),
     }
+}
+
+/// The learning-curve panels of one or more runs (one line each, labelled): mean test return and
+/// each test metric (reward terms `r_*` and link outages left out) against training steps.
+pub fn curve_panels(runs: &[(String, Vec<TestRound>)]) -> Vec<Panel> {
+    let names: Vec<String> = runs.iter().find_map(|(_, r)| r.first()).map(|r| r.metrics.iter().map(|(n, _)| n.clone()).collect()).unwrap_or_default();
+    let panel = |title: &str, value: &dyn Fn(&TestRound) -> f64| Panel {
+        title: title.to_string(),
+        lines: runs.iter().map(|(label, rounds)| Line { label: label.clone(), points: rounds.iter().map(|r| (r.after_step as f64, value(r))).collect() }).collect(),
+    };
+    let mut panels = vec![panel("mean test return", &|r| r.mean_return)];
+    for name in names.iter().filter(|n| !n.starts_with("r_") && *n != "outages") {
+        panels.push(panel(name, &|r| r.metrics.iter().find(|(n, _)| n == name).map_or(f64::NAN, |m| m.1)));
+    }
+    panels
+}
+
+/// A run's learning curve drawn as `stem.svg` and `stem.png` (`RunDir::learning_curve`).
+pub fn learning_curve(stem: &Path, rounds: &[TestRound]) -> Result<[PathBuf; 2]> {
+    curves(stem, "training steps", &curve_panels(&[("run".into(), rounds.to_vec())]))
+}
+
+/// [`learning_curve`] as a run draws it after each test round (`TrainOptions::draw_curve`).
+pub fn draw_curve(stem: &Path, rounds: &[TestRound]) -> Result<()> {
+    learning_curve(stem, rounds).map(|_| ())
 }
 
 #[cfg(test)]

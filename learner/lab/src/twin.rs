@@ -1,14 +1,14 @@
-//! Where the trainer meets the twin (feature `cli`, the `quaid` binary's part of this crate): the
-//! twin configuration of a training file's `[twin]` section, the robot it names, and opening the
-//! link that `[link]` picks — the only code that knows both the twin and MQTT. The rest of the
-//! library trains over any `quaid_robot::Link` and does not depend on the twin.
+//! Where the trainer meets the twin: the twin configuration of a training file's `[twin]`
+//! section, the robot it names, and opening the link that `[link]` picks — the only code that
+//! knows both the twin and MQTT. The library (`quaid_learner`) trains over any
+//! `quaid_robot::Link` and does not depend on the twin.
 
 use anyhow::{Context, Result};
 use quaid_robot::mqtt::{LinkKind, MqttLink};
 use quaid_robot::{Link, RobotConfig};
 use quaid_sim::{RobotModel, Twin, TwinConfig};
 
-use crate::TrainConfig;
+use quaid_learner::{RobotEnv, TrainConfig};
 
 /// The twin's defaults with the training file's `[twin]` section over them (and its seed).
 pub fn twin_config(config: &TrainConfig) -> Result<TwinConfig> {
@@ -30,9 +30,9 @@ pub fn robot_config(config: &TrainConfig) -> Result<RobotConfig> {
 
 /// The environment over the link `[link]` picks (the in-process twin built from `twin`, or the
 /// robot over MQTT), for the robot the configuration names.
-pub fn open_env(config: &TrainConfig, twin: TwinConfig) -> Result<crate::RobotEnv> {
+pub fn open_env(config: &TrainConfig, twin: TwinConfig) -> Result<RobotEnv> {
     let link = open_link(config, twin).context("opening the link to the robot")?;
-    crate::RobotEnv::new(link, config, &robot_config(config)?, config.link.telemetry_timeout())
+    RobotEnv::new(link, config, &robot_config(config)?, config.link.telemetry_timeout())
 }
 
 /// Opens the link `[link]` picks: the in-process twin built from `twin`, or an MQTT connection

@@ -4,7 +4,7 @@
 use std::path::Path;
 use std::process::Command;
 
-const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
 
 /// The mean return, distance along the heading (m) and |yaw error| (°) of an evaluation file.
 fn figures(eval: &serde_json::Value) -> [f64; 3] {

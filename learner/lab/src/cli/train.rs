@@ -1,0 +1,83 @@
+//! `quaid train`: a new run, or one resumed.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use quaid_lab::plot::draw_curve;
+use quaid_lab::twin::{open_env, robot_config, twin_config};
+use quaid_learner::{RunDir, TrainConfig, TrainOptions};
+use quaid_robot::mqtt::LinkKind;
+
+use super::args::TrainArgs;
+use super::show::{count, describe};
+use super::signals::stop_on_signals;
+
+pub fn train(args: TrainArgs) -> Result<()> {
+    anyhow::ensure!(args.steps != Some(0), "--steps must be at least 1 (nothing was created)");
+    let (mut config, out) = match &args.resume {
+        Some(dir) => {
+            anyhow::ensure!(dir.exists(), "--resume {}: it does not exist", dir.display());
+            let saved = RunDir::new(dir).config();
+            anyhow::ensure!(saved.is_file(), "{} holds no run to resume (no config.toml)", dir.display());
+            (TrainConfig::load(&saved)?, dir.clone())
+        }
+        None => {
+            let mut config = match &args.config {
+                Some(path) => TrainConfig::load(path)?,
+                None => TrainConfig::default(),
+            };
+            if let Some(seed) = args.seed {
+                config.seed = seed;
+            }
+            let name = args.config.as_ref().and_then(|p| p.file_stem()).map_or("default".into(), |s| s.to_string_lossy().into_owned());
+            let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("runs/{name}-seed{}", config.seed)));
+            anyhow::ensure!(!RunDir::new(&out).config().exists(), "{} already holds a run; choose another --out, or go on with it: --resume {} (nothing was overwritten)", out.display(), out.display());
+            (config, out)
+        }
+    };
+    // The run saves the twin's resolved settings, not just the file's overrides, and the gait's
+    // lengths as used (those derived from the legs too).
+    let twin = twin_config(&config)?;
+    config.twin = toml::Table::try_from(&twin).context("re-encoding the twin configuration")?;
+    let robot = robot_config(&config)?;
+    if config.action.mode == quaid_learner::config::ActionMode::Gait {
+        config.gait = config.gait.for_robot(&robot)?;
+    }
+    let mut env = open_env(&config, twin)?;
+    let on = match config.link.kind {
+        LinkKind::InProcess => "the in-process twin".to_string(),
+        LinkKind::Mqtt => format!("robot `{}` via {}", config.link.robot, config.link.broker),
+    };
+    let stop = stop_on_signals()?;
+    env.stop_on(stop.clone());
+    let options = TrainOptions { steps: args.steps, progress: !args.quiet, stop: Some(stop), draw_curve: Some(draw_curve), ..Default::default() };
+    let summary = if args.resume.is_some() {
+        eprintln!("resuming {} on {on} ({:?} schedule, {} heading resets)", out.display(), config.run.schedule, config.heading.name());
+        quaid_learner::resume(&config, &mut env, &out, &options)?
+    } else {
+        let steps = args.steps.unwrap_or(config.total_steps());
+        eprintln!("training {steps} steps on {on} ({:?} schedule, {} heading resets) into {}", config.run.schedule, config.heading.name(), out.display());
+        quaid_learner::train(&config, &mut env, &out, &options)?
+    };
+    println!(
+        "{}, {}, {} in {:.0} s ({:.0} steps/s)",
+        count(summary.steps, "step"),
+        count(summary.episodes as u64, "episode"),
+        count(summary.updates, "update"),
+        summary.wall_s,
+        summary.steps_per_s
+    );
+    if let Some(best) = &summary.best {
+        println!("best test (after step {}): {}", best.after_step, describe(best));
+    }
+    if let Some(selected) = &summary.selected {
+        println!("selected (checkpoints/selected, after step {}), over {} new rounds: {}", selected.after_step, config.run.selection_rounds, describe(selected));
+    }
+    let counters = env.counters();
+    println!(
+        "link: {} mocap gaps, {} mocap frames refused, {} unacknowledged commands, {} interventions, {} outages ridden out ({:.1} s)",
+        counters.mocap_missing, counters.mocap_rejected, counters.unacknowledged, counters.interventions, counters.outages, counters.outage_s
+    );
+    println!("run saved in {}", out.display());
+    Ok(())
+}
