@@ -154,3 +154,15 @@ pub fn trot_commands(config: &TwinConfig, n: usize) -> Vec<ServoCommand> {
         })
         .collect()
 }
+
+/// Waits at most `timeout` for `child` to exit.
+pub fn exit_within(child: &mut std::process::Child, timeout: Duration) -> std::process::ExitStatus {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        assert!(Instant::now() < deadline, "still running {timeout:?} after the signal");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
