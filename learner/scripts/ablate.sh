@@ -11,7 +11,7 @@ set -euo pipefail
 steps=$1 out=$2 seeds=$3
 shift 3
 quaid=${QUAID:-target/debug/quaid}
-[ -x "$quaid" ] || cargo build -q -p quaid-learner
+[ -x "$quaid" ] || cargo build -q -p quaid-lab
 mkdir -p "$out"
 jobs=()
 # Seed by seed, so that a study cut short has every configuration at its first seeds.

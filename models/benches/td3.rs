@@ -10,7 +10,7 @@
 
 use std::time::Instant;
 
-/// The `quaid` binary's allocator (see learner/src/main.rs).
+/// The `quaid` binary's allocator (see learner/lab/src/main.rs).
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
