@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use quaid_learner::TrainConfig;
 
 use super::args::ValidateArgs;
@@ -50,6 +50,7 @@ pub fn validate(args: ValidateArgs) -> Result<()> {
     println!("written: validation.json, trajectory.csv, trajectory.svg, trajectory.png in {}", out.display());
     #[cfg(feature = "render")]
     if args.render {
+        use anyhow::Context as _;
         // Everything above is written whether or not there is an adapter.
         let written = quaid_lab::render::render_validation(&v, &out).context("rendering the run (everything else is written)")?;
         println!("rendered: {}", written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
