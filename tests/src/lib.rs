@@ -7,7 +7,7 @@ use quaid_robot::{Link, ServoCommand};
 use quaid_sim::{StepOutput, Twin, TwinConfig};
 
 /// The link `link` picks, the twin built from `twin` when in-process (what the binary's
-/// `quaid_learner::twin::open_link` does from a training configuration).
+/// `quaid_lab::twin::open_link` does from a training configuration).
 pub fn open_link(link: &LinkConfig, twin: TwinConfig) -> Result<Box<dyn Link + Send>, Box<dyn std::error::Error>> {
     Ok(match link.kind {
         LinkKind::InProcess => Box::new(Twin::from_config(twin)?),
@@ -153,4 +153,16 @@ pub fn trot_commands(config: &TwinConfig, n: usize) -> Vec<ServoCommand> {
             ServoCommand { seq: k as u64 + 1, t_us: (t * 1e6) as u64, targets: script.targets(t) }
         })
         .collect()
+}
+
+/// Waits at most `timeout` for `child` to exit.
+pub fn exit_within(child: &mut std::process::Child, timeout: Duration) -> std::process::ExitStatus {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        assert!(Instant::now() < deadline, "still running {timeout:?} after the signal");
+        std::thread::sleep(Duration::from_millis(20));
+    }
 }
