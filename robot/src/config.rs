@@ -164,7 +164,7 @@ impl JointCalibration {
 }
 
 impl RobotConfig {
-    /// The embedded default robot (the shipped quadruped with Hitec D85MG servos).
+    /// The embedded default robot (quaid-lite: Hitec D85MG servos as DC motors).
     pub fn builtin() -> Self {
         Self::from_toml_str(crate::DEFAULT_ROBOT_CONFIG, "<builtin robot>")
             .unwrap_or_else(|e| panic!("the embedded robot configuration is invalid: {e}"))
@@ -349,17 +349,17 @@ mod tests {
 
     #[test]
     fn out_of_range_values_name_the_field() {
-        let text = crate::DEFAULT_ROBOT_CONFIG.replace("stall_torque_nm = 0.343", "stall_torque_nm = -1.0");
+        let text = crate::QUAID_ROBOT_CONFIG.replace("stall_torque_nm = 0.343", "stall_torque_nm = -1.0");
         let err = RobotConfig::from_toml_str(&text, "test").unwrap_err().to_string();
         assert!(err.contains("servo.stall_torque_nm"), "{err}");
-        let text = crate::DEFAULT_ROBOT_CONFIG.replacen("direction = 1", "direction = 2", 1);
+        let text = crate::QUAID_ROBOT_CONFIG.replacen("direction = 1", "direction = 2", 1);
         let err = RobotConfig::from_toml_str(&text, "test").unwrap_err().to_string();
         assert!(err.contains("direction") && err.contains("+1 or -1"), "{err}");
     }
 
     #[test]
     fn the_dc_motor_envelope_needs_a_sound_supply_and_budgets_name_their_sources() {
-        let dc = crate::DEFAULT_ROBOT_CONFIG.replace("envelope = \"rectangular\"", "envelope = \"dc_motor\"");
+        let dc = crate::QUAID_ROBOT_CONFIG.replace("envelope = \"rectangular\"", "envelope = \"dc_motor\"");
         assert_eq!(RobotConfig::from_toml_str(&dc, "test").unwrap().servo.envelope, Envelope::DcMotor);
         let cut = dc.find("\n[supply]").unwrap()..dc.find("# Calibration").unwrap();
         let mut bare = dc.clone();
@@ -371,7 +371,7 @@ mod tests {
         let err = RobotConfig::from_toml_str(&dc.replace("envelope = \"dc_motor\"", "envelope = \"ideal\""), "test").unwrap_err().to_string();
         assert!(err.contains("ideal"), "{err}");
         let part = "\n[[mass_budget]]\npart = \"frame\"\nlinks = [\"base\"]\ngrams = 80.0\nsource = \"SOURCE\"\n";
-        let with = |source: &str| crate::DEFAULT_ROBOT_CONFIG.replace("# Calibration", &format!("{}\n# Calibration", part.replace("SOURCE", source)));
+        let with = |source: &str| crate::QUAID_ROBOT_CONFIG.replace("# Calibration", &format!("{}\n# Calibration", part.replace("SOURCE", source)));
         assert_eq!(RobotConfig::from_toml_str(&with("estimate: printed PLA"), "test").unwrap().budget_by_link(), vec![("base".to_string(), 80.0)]);
         let err = RobotConfig::from_toml_str(&with("a guess"), "test").unwrap_err().to_string();
         assert!(err.contains("mass_budget[0] (frame).source") && err.contains("estimate"), "{err}");
@@ -382,7 +382,7 @@ mod tests {
 
     #[test]
     fn unknown_fields_are_refused() {
-        let text = crate::DEFAULT_ROBOT_CONFIG.replace("[servo]", "[servo]\nstal_torque = 3");
+        let text = crate::QUAID_ROBOT_CONFIG.replace("[servo]", "[servo]\nstal_torque = 3");
         let err = RobotConfig::from_toml_str(&text, "test").unwrap_err().to_string();
         assert!(err.contains("stal_torque"), "{err}");
     }

@@ -294,8 +294,11 @@ mod tests {
 
     #[test]
     fn lengths_left_out_follow_from_the_legs_within_the_servos_speed() {
-        let robot = RobotConfig::builtin();
         let bare = GaitParams { pattern: GaitPattern::Trot, frequency_hz: 1.5, stride_m: None, lift_m: None, duty: 0.5, height_m: None };
+        // The default robot (quaid-lite, L = 0.14 m).
+        let p = bare.for_robot(&RobotConfig::builtin()).unwrap();
+        assert_eq!((p.stride_m, p.lift_m, p.height_m), (Some(0.087), Some(0.026), Some(0.088)));
+        let robot = RobotConfig::from_toml_str(crate::QUAID_ROBOT_CONFIG, "<quaid>").unwrap();
         // The shipped robot's hand-set height and lift, exactly; its hand-set 0.100 m stride
         // asked 7.50 rad/s of the servo's 7.48: one millimetre less.
         let p = bare.for_robot(&robot).unwrap();

@@ -26,16 +26,21 @@ pub use msg::{
     RejectCounts, RobotState, SCHEMA_VERSION, ServoCommand, Status, Telemetry, WatchdogState,
 };
 
-/// The shipped quadruped's URDF, embedded so that the default run needs no files on disk.
-pub const DEFAULT_URDF: &str = include_str!("../urdf/quaid.urdf");
-/// The shipped robot configuration (Hitec D85MG servos at 6.0 V), embedded likewise.
-pub const DEFAULT_ROBOT_CONFIG: &str = include_str!("../quaid.toml");
+/// The default robot's URDF (quaid-lite: 0.41 kg, its servos at ≤ 60 % of stall), embedded so
+/// that the default run needs no files on disk.
+pub const DEFAULT_URDF: &str = include_str!("../urdf/quaid-lite.urdf");
+/// The default robot's configuration (Hitec D85MG servos at 6.0 V as DC motors), embedded likewise.
+pub const DEFAULT_ROBOT_CONFIG: &str = include_str!("../quaid-lite.toml");
+/// The 1.17 kg robot first shipped (its knees at up to 98 % of stall trotting): its URDF.
+pub const QUAID_URDF: &str = include_str!("../urdf/quaid.urdf");
+/// ... and its configuration (the rectangular servo envelope).
+pub const QUAID_ROBOT_CONFIG: &str = include_str!("../quaid.toml");
 
 /// The robots built in, by name (`[robot] config = "builtin:<name>"`): configuration and URDF.
-/// `quaid`: the 1.17 kg robot first shipped; `quaid-lite`: the 0.41 kg one with torque to spare.
+/// The first is the default (`"builtin"`).
 pub const BUILTIN_ROBOTS: [(&str, &str, &str); 2] = [
-    ("quaid", DEFAULT_ROBOT_CONFIG, DEFAULT_URDF),
-    ("quaid-lite", include_str!("../quaid-lite.toml"), include_str!("../urdf/quaid-lite.urdf")),
+    ("quaid-lite", DEFAULT_ROBOT_CONFIG, DEFAULT_URDF),
+    ("quaid", QUAID_ROBOT_CONFIG, QUAID_URDF),
 ];
 
 /// The built-in robot of that name: its configuration text and URDF.

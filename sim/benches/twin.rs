@@ -32,28 +32,27 @@ fn measure(overrides: &str, trot: bool) -> (f64, f64) {
 }
 
 fn main() {
-    // The shipped robot with the DC-motor envelope: quaid.toml with one line changed.
+    // The 1.17 kg robot with the DC-motor envelope: quaid.toml with one line changed.
     let dir = std::env::temp_dir().join(format!("quaid-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let urdf = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../robot/urdf/quaid.urdf");
-    let dc = quaid_robot::DEFAULT_ROBOT_CONFIG
+    let dc = quaid_robot::QUAID_ROBOT_CONFIG
         .replace("envelope = \"rectangular\"", "envelope = \"dc_motor\"")
         .replace("urdf/quaid.urdf", &urdf.display().to_string());
     std::fs::write(dir.join("quaid-dc.toml"), dc).expect("robot file");
-    let dc_robot = format!("[robot]\nconfig = \"{}\"", dir.join("quaid-dc.toml").display());
+    let dc_robot = format!("[robot]\nconfig = \"{}\"\n[physics]\nphysics_hz = 200.0", dir.join("quaid-dc.toml").display());
     let variants = [
-        ("default (200 Hz, 1 solver iteration)", ""),
-        ("240 Hz, 1 iteration", "[physics]\nphysics_hz = 240.0"),
-        ("200 Hz, 2 iterations", "[physics]\nsolver_iterations = 2"),
+        ("default (quaid-lite, 100 Hz, 1 solver iteration)", ""),
+        ("200 Hz, 1 iteration", "[physics]\nphysics_hz = 200.0"),
+        ("400 Hz, 1 iteration", "[physics]\nphysics_hz = 400.0"),
+        ("100 Hz, 2 iterations", "[physics]\nsolver_iterations = 2"),
         ("240 Hz, 4 iterations (rapier's default)", "[physics]\nphysics_hz = 240.0\nsolver_iterations = 4"),
-        ("120 Hz, 1 iteration", "[physics]\nphysics_hz = 120.0"),
-        ("100 Hz, 1 iteration", "[physics]\nphysics_hz = 100.0"),
         ("80 Hz, 1 iteration", "[physics]\nphysics_hz = 80.0"),
         ("60 Hz, 1 iteration", "[physics]\nphysics_hz = 60.0"),
         ("default + IMU + range sensor", "[imu]\nenabled = true\n[range]\nenabled = true"),
         ("default without leg-to-leg collisions", "[physics]\nself_collisions = false"),
-        ("default, servos as DC motors (envelope = \"dc_motor\")", dc_robot.as_str()),
-        ("quaid-lite (dc_motor)", "[robot]\nconfig = \"quaid-lite.toml\""),
+        ("quaid (the 1.17 kg robot), 200 Hz", "[robot]\nconfig = \"builtin:quaid\"\n[physics]\nphysics_hz = 200.0"),
+        ("quaid, servos as DC motors, 200 Hz", dc_robot.as_str()),
     ];
     println!("| configuration | gait | control steps/s | × real time | ratio to default | ratio to MuJoCo Ant |");
     println!("|---|---|---|---|---|---|");

@@ -13,11 +13,11 @@ use rapier3d_urdf::{UrdfLoaderOptions, UrdfRobot};
 use std::time::Instant;
 
 fn main() {
-    let robot = quaid_robot::RobotConfig::builtin();
+    let robot = quaid_robot::RobotConfig::from_toml_str(quaid_robot::QUAID_ROBOT_CONFIG, "<quaid>").unwrap();
     let c = TwinConfig::from_toml_str("", "<x>", ".".into()).unwrap();
     let script = Script::walk(&c.gait, &robot).unwrap();
     let hz: f32 = std::env::var("HZ").ok().and_then(|s| s.parse().ok()).unwrap_or(200.0);
-    let urdf = rapier3d_urdf::urdf_rs::read_from_string(quaid_robot::DEFAULT_URDF).unwrap();
+    let urdf = rapier3d_urdf::urdf_rs::read_from_string(quaid_robot::QUAID_URDF).unwrap();
     let options = UrdfLoaderOptions {
         collider_blueprint: ColliderBuilder::default().density(0.0).friction(0.8)
             .collision_groups(InteractionGroups::new(Group::GROUP_1, Group::GROUP_1 | Group::GROUP_2, InteractionTestMode::And)),

@@ -455,7 +455,8 @@ fn a_shipped_policy_follows_the_line_and_the_quasi_circle() {
 #[test]
 fn a_scripted_steering_walker_follows_every_course() {
     use quaid_lab::course::{Course, FollowConfig};
-    let config = TrainConfig::default();
+    // On the 1.17 kg robot: quaid-lite does not turn by stride difference (tests/twin.rs).
+    let config = TrainConfig::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../learner/configs/robot-quaid.toml")).unwrap();
     // Measured (seed 1000): line 25.8 s, 0.03 m off at most; quasi-circle 69.0 s, 0.09 m;
     // figure eight 125.0 s, 0.09 m; no interventions.
     for (name, max_s) in [("line", 40.0), ("quasi_circle", 100.0), ("figure_eight", 170.0)] {
@@ -725,8 +726,14 @@ fn a_non_finite_reward_or_observation_stops_the_run_before_it_is_stored() {
 }
 
 /// The twin without noise or jitter, direct actions unfiltered at full range: an action is the
-/// servo targets.
+/// servo targets. On the 1.17 kg robot at 200 Hz: quaid-lite, light and bouncy, stands rolled by
+/// 0.0025 rad (its mirrored servos quantize and settle each in its own direction) and its turning
+/// trot leaves its mirror image within the second (Σ|r − r'| 29 % of Σ|r|, measured).
 const TWIN_EXACT: &str = r#"
+[twin.robot]
+config = "builtin:quaid"
+[twin.physics]
+physics_hz = 200.0
 [run]
 turn_noise = 0.0
 [action]

@@ -1,6 +1,12 @@
 //! The digital twin's behaviour, end to end through its in-process API.
 
-use quaid_robot::{DEFAULT_ROBOT_CONFIG, DEFAULT_URDF, RobotConfig};
+use quaid_robot::{QUAID_ROBOT_CONFIG, QUAID_URDF, RobotConfig};
+
+/// The 1.17 kg robot first shipped (robot/quaid.toml): the tests that edit a robot's URDF or
+/// configuration as text edit this one.
+fn quaid() -> RobotConfig {
+    RobotConfig::from_toml_str(QUAID_ROBOT_CONFIG, "<quaid>").unwrap()
+}
 use quaid_sim::report::run_script;
 use quaid_sim::scripted::Script;
 use quaid_sim::{InterventionKind, RobotModel, SimError, Twin};
@@ -19,8 +25,9 @@ fn stands_for_ten_seconds_at_nominal_height_without_drift() {
     assert!(drift < 0.01, "drifted {drift} m");
     assert!(summary.max_tilt_deg < 2.0, "tilted {}°", summary.max_tilt_deg);
     assert_eq!(summary.interventions, 0);
-    // Nominal height is the rigid-servo geometry: the shipped robot's is about 0.144 m.
-    assert!((0.13..0.16).contains(&nominal), "{nominal}");
+    // Nominal height is the rigid-servo geometry: quaid-lite's is about 0.097 m (it stands low,
+    // at its trot's height), the 1.17 kg robot's about 0.144 m.
+    assert!((0.09..0.11).contains(&nominal), "{nominal}");
 }
 
 /// A config with the body clamped in the air and one physics step per control period, so that
@@ -38,40 +45,46 @@ body_fixed_at_m = 0.5
 
 #[test]
 fn sixty_degree_step_takes_the_rated_time_unloaded() {
-    let mut twin = Twin::from_config(twin_config(BENCH)).unwrap();
-    let calib = twin.robot().config.joints[0].clone(); // fl hip
-    let rated_s = twin.robot().config.servo.rated_speed_s_per_60deg as f64;
-    let half = 30f32.to_radians();
-    let (from, to) = (calib.to_angle(0.0) - half, calib.to_angle(0.0) + half);
-    let u_from = calib.to_normalized(from);
-    let u_to = calib.to_normalized(to);
-    let mut targets = [0.0f32; 8];
-    targets[0] = u_from;
-    for k in 0..200 {
-        step(&mut twin, k + 1, targets);
-    }
-    assert!((twin.truth().joints_rad[0] - from).abs() < 2f32.to_radians());
-    targets[0] = u_to;
-    let t0 = twin.truth().time_s;
-    let mut reached = None;
-    for k in 0..200 {
-        step(&mut twin, 1000 + k, targets);
-
-        // "Reached": within 1° of the target (the dead band and readback are far finer).
-        if reached.is_none() && (twin.truth().joints_rad[0] - to).abs() < 1f32.to_radians() {
-            reached = Some(twin.truth().time_s - t0);
+    // The rectangular envelope (full torque up to the no-load speed) makes the datasheet's
+    // transit time; the DC motor's torque falls to nothing at the no-load speed, so its 60° step
+    // takes longer: 0.170 s (measured) for the quoted 0.14 s. The twin reads the datasheet's
+    // figure as the no-load speed; if it is the transit time, the motor's ω0 is ≈ 20 % higher
+    // (to be fitted to a robot's log, not assumed).
+    for (robot, ratio) in [("builtin:quaid", 0.9..=1.1), ("builtin", 1.1..=1.3)] {
+        let mut twin = Twin::from_config(twin_config(&format!("[robot]\nconfig = \"{robot}\"\n{BENCH}"))).unwrap();
+        let calib = twin.robot().config.joints[0].clone(); // fl hip
+        let rated_s = twin.robot().config.servo.rated_speed_s_per_60deg as f64;
+        let half = 30f32.to_radians();
+        let (from, to) = (calib.to_angle(0.0) - half, calib.to_angle(0.0) + half);
+        let u_from = calib.to_normalized(from);
+        let u_to = calib.to_normalized(to);
+        let mut targets = [0.0f32; 8];
+        targets[0] = u_from;
+        for k in 0..200 {
+            step(&mut twin, k + 1, targets);
         }
+        assert!((twin.truth().joints_rad[0] - from).abs() < 2f32.to_radians());
+        targets[0] = u_to;
+        let t0 = twin.truth().time_s;
+        let mut reached = None;
+        for k in 0..200 {
+            step(&mut twin, 1000 + k, targets);
+            // "Reached": within 1° of the target (the dead band and readback are far finer).
+            if reached.is_none() && (twin.truth().joints_rad[0] - to).abs() < 1f32.to_radians() {
+                reached = Some(twin.truth().time_s - t0);
+            }
+        }
+        let reached = reached.expect("the servo never reached its target");
+        assert!(ratio.contains(&(reached / rated_s)), "{robot}: 60° step took {reached:.3} s, rated {rated_s} s");
     }
-    let reached = reached.expect("the servo never reached its target");
-    assert!((reached / rated_s - 1.0).abs() <= 0.10, "60° step took {reached:.3} s, rated {rated_s} s");
 }
 
 #[test]
 fn torque_limit_holds_under_load() {
     // The shipped leg with a 1 kg shank (a heavy payload at the foot): gravity alone needs
     // more than the stall torque at the commanded pose, so the servos must give way.
-    let heavy_urdf = DEFAULT_URDF.replace(r#"<mass value="0.025"/>"#, r#"<mass value="1.0"/>"#);
-    let config = RobotConfig::builtin();
+    let heavy_urdf = QUAID_URDF.replace(r#"<mass value="0.025"/>"#, r#"<mass value="1.0"/>"#);
+    let config = quaid();
     let spec = config.servo.clone();
     let model = RobotModel::new(config, &heavy_urdf, "<heavy>", std::path::Path::new(".")).unwrap();
     let mut twin = Twin::new(twin_config(BENCH), model).unwrap();
@@ -100,7 +113,7 @@ fn torque_limit_holds_under_load() {
     );
     assert!((knee - commanded_knee).abs() > 0.1, "the knee held its target under an impossible load");
     // And the light, shipped leg holds the same pose.
-    let mut light = Twin::from_config(twin_config(BENCH)).unwrap();
+    let mut light = Twin::from_config(twin_config(&format!("[robot]\nconfig = \"builtin:quaid\"\n{BENCH}"))).unwrap();
     for k in 0..600 {
         step(&mut light, k + 1, targets);
     }
@@ -280,11 +293,13 @@ fn leaving_the_platform_triggers_exactly_one_intervention() {
 
 #[test]
 fn the_reference_gait_walks_forward_and_steers() {
-    // The inverse-kinematics trot and crawl, open loop, 8 s from the platform's centre (trot
-    // 1.15-1.31 m, crawl at 1 Hz 0.21-0.22 m over seeds 0-2; README "The twin")...
-    for (pattern, duty, hz, min_forward) in [("trot", 0.5, 1.5, 0.9), ("crawl", 0.75, 1.0, 0.15)] {
+    // The inverse-kinematics trot and crawl, open loop, 8 s from the platform's centre (quaid-lite's
+    // trot 1.44-1.67 m over seeds 0-2; the 1.17 kg robot's crawl at 1 Hz 0.21-0.22 m; README "The
+    // twin"). quaid-lite's open-loop crawl does not walk (0.03-0.13 m at 0.5-1 Hz): it rocks
+    // towards the lifted leg on its narrow stance.
+    for (robot, pattern, duty, hz, min_forward) in [("builtin", "trot", 0.5, 1.5, 1.2), ("builtin:quaid", "crawl", 0.75, 1.0, 0.15)] {
         for seed in 0..2 {
-            let cfg = format!("seed = {seed}\n[gait]\npattern = \"{pattern}\"\nduty = {duty}\nfrequency_hz = {hz}");
+            let cfg = format!("seed = {seed}\n[robot]\nconfig = \"{robot}\"\n[gait]\npattern = \"{pattern}\"\nduty = {duty}\nfrequency_hz = {hz}");
             let mut twin = Twin::from_config(twin_config(&cfg)).unwrap();
             let gait = twin.config().gait.clone();
             let script = Script::walk(&gait, &twin.robot().config).unwrap();
@@ -294,10 +309,12 @@ fn the_reference_gait_walks_forward_and_steers() {
             assert_eq!(walked.interventions, 0, "{pattern} seed {seed}");
         }
     }
-    // ...and one side stepping back while the other strides out turns it on the spot: left
-    // back → counter-clockwise (1.32 rad in 10 s; right back: −0.73 rad).
+    // ...and one side stepping back while the other strides out turns the 1.17 kg robot on the
+    // spot: left back → counter-clockwise (1.32 rad in 10 s; right back: −0.73 rad). quaid-lite
+    // does not turn so (measured, 10 s: turn ±0.5, ±1, ±1.5, ±2 give −2.0 … +2.6 rad, half of
+    // them the wrong way, and ±1.5 tips it over): README "The twin".
     for turn in [1.5f64, -1.5] {
-        let mut twin = Twin::from_config(twin_config(&format!("[gait]\nturn = {turn}"))).unwrap();
+        let mut twin = Twin::from_config(twin_config(&format!("[robot]\nconfig = \"builtin:quaid\"\n[gait]\nturn = {turn}"))).unwrap();
         let gait = twin.config().gait.clone();
         let script = Script::walk(&gait, &twin.robot().config).unwrap();
         run_script(&mut twin, &script, 10.0, |_| {});
@@ -325,7 +342,7 @@ fn legs_collide_with_each_other_but_not_when_standing() {
         }
     }
     // ...but a front leg swung back meets the hind leg swung forward, unless self-collisions
-    // are off (then the two feet pass through each other).
+    // are off (then the two feet pass through each other): on the 1.17 kg robot, whose legs reach.
     let foot = |twin: &Twin, leg: &str| {
         let (_, p, [w, x, y, z]) = twin.link_poses().into_iter().find(|(n, ..)| n == &format!("{leg}_shank")).unwrap();
         // The foot sphere's centre, 0.085 m down the shank: R · (0, 0, −0.085).
@@ -333,7 +350,7 @@ fn legs_collide_with_each_other_but_not_when_standing() {
         std::array::from_fn::<f32, 3, _>(|i| p[i] - 0.085 * r[i])
     };
     let closest = |cfg: &str| {
-        let mut twin = Twin::from_config(twin_config(&format!("[platform]\nbody_fixed_at_m = 0.3\n{cfg}"))).unwrap();
+        let mut twin = Twin::from_config(twin_config(&format!("[robot]\nconfig = \"builtin:quaid\"\n[platform]\nbody_fixed_at_m = 0.3\n{cfg}"))).unwrap();
         let mut closest = f32::INFINITY;
         for k in 0..40 {
             step(&mut twin, k + 1, [1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0]);
@@ -384,7 +401,7 @@ fn the_stall_current_term_charges_a_stall_more_than_walking() {
             n += 1.0;
         }
     }
-    let mut pinned = Twin::from_config(twin_config("[platform]\nbody_fixed_at_m = 0.10")).unwrap();
+    let mut pinned = Twin::from_config(twin_config("[platform]\nbody_fixed_at_m = 0.07")).unwrap();
     let mut stall = 0.0f32;
     for k in 0..40 {
         let out = step(&mut pinned, k + 1, [0.0; 8]);
@@ -394,11 +411,12 @@ fn the_stall_current_term_charges_a_stall_more_than_walking() {
     }
     let (trot, total_a) = (trot / n, total_a / n);
     eprintln!("stall term per step: trot {trot:.3} (it draws {total_a:.2} A in all), pinned {stall:.3}");
-    // Measured: trot 0.43, pinned 0.80 — the twin's trot saturates its servos often (the robot is
-    // marginal), so the term tells a stall from walking by less than hoped (README).
-    assert!(stall > 1.5 * trot, "trot {trot}, pinned {stall}");
-    // The paper's term (total above 6 A) charges the trot: its mean draw is above the threshold.
-    assert!(total_a > 6.0, "{total_a}");
+    // Measured on quaid-lite: trot 0.000 (3.28 A in all), pinned 0.33 — its trot never stalls a
+    // servo (on the 1.17 kg robot: trot 0.43, pinned 0.80, the trot saturating its servos often).
+    assert!(stall > 0.2 && stall > 20.0 * trot, "trot {trot}, pinned {stall}");
+    // The paper's term (total above 6 A) charges nothing of quaid-lite's trot (the 1.17 kg
+    // robot's drew 6.6 A).
+    assert!(total_a < 6.0, "{total_a}");
 }
 
 /// Front legs folded under, rear legs stretched: the robot kneels nose-down without falling.
@@ -478,13 +496,13 @@ fn another_quadruped_loads_from_files_without_code_changes() {
     // Same joint structure, 30 % longer legs, heavier body, different joint names.
     let dir = std::env::temp_dir().join(format!("quaid-robot-{}", std::process::id()));
     std::fs::create_dir_all(dir.join("urdf")).unwrap();
-    let urdf = DEFAULT_URDF
+    let urdf = QUAID_URDF
         .replace(r#"xyz="0 0 -0.075""#, r#"xyz="0 0 -0.0975""#)
         .replace(r#"<mass value="0.85"/>"#, r#"<mass value="1.1"/>"#)
         .replace(r#"origin xyz="0 0 -0.085"/><geometry><sphere"#, r#"origin xyz="0 0 -0.11"/><geometry><sphere"#)
         .replace("_hip\"", "_hip_pitch\"");
     std::fs::write(dir.join("urdf/big.urdf"), urdf).unwrap();
-    let config = DEFAULT_ROBOT_CONFIG.replace("urdf/quaid.urdf", "urdf/big.urdf").replace("_hip\"", "_hip_pitch\"");
+    let config = QUAID_ROBOT_CONFIG.replace("urdf/quaid.urdf", "urdf/big.urdf").replace("_hip\"", "_hip_pitch\"");
     // The gait's leg lengths must follow the URDF: the old ones are refused, naming the field.
     std::fs::write(dir.join("big.toml"), &config).unwrap();
     std::fs::write(dir.join("twin.toml"), "[robot]\nconfig = \"big.toml\"\n").unwrap();
@@ -511,7 +529,7 @@ fn another_quadruped_loads_from_files_without_code_changes() {
 fn a_robot_with_other_legs_walks_on_the_gait_derived_from_them() {
     let dir = std::env::temp_dir().join(format!("quaid-long-legs-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let urdf = DEFAULT_URDF
+    let urdf = QUAID_URDF
         .replace(r#"<parent link="fl_thigh"/><child link="fl_shank"/><origin xyz="0 0 -0.075"/>"#, r#"<parent link="fl_thigh"/><child link="fl_shank"/><origin xyz="0 0 -0.10"/>"#)
         .replace(r#"<parent link="fr_thigh"/><child link="fr_shank"/><origin xyz="0 0 -0.075"/>"#, r#"<parent link="fr_thigh"/><child link="fr_shank"/><origin xyz="0 0 -0.10"/>"#)
         .replace(r#"<parent link="rl_thigh"/><child link="rl_shank"/><origin xyz="0 0 -0.075"/>"#, r#"<parent link="rl_thigh"/><child link="rl_shank"/><origin xyz="0 0 -0.10"/>"#)
@@ -523,7 +541,7 @@ fn a_robot_with_other_legs_walks_on_the_gait_derived_from_them() {
         );
     assert_eq!(urdf.matches("<cylinder").count(), 4, "the test's URDF edit missed");
     std::fs::write(dir.join("long.urdf"), urdf).unwrap();
-    let mut config = DEFAULT_ROBOT_CONFIG.replace("urdf/quaid.urdf", "long.urdf");
+    let mut config = QUAID_ROBOT_CONFIG.replace("urdf/quaid.urdf", "long.urdf");
     config.replace_range(config.find("[legs]").unwrap()..config.find("[servo]").unwrap(), "");
     std::fs::write(dir.join("long.toml"), &config).unwrap();
     let model = RobotModel::load(&dir.join("long.toml")).unwrap();
@@ -558,29 +576,29 @@ fn a_robot_with_other_legs_walks_on_the_gait_derived_from_them() {
 
 #[test]
 fn bad_robot_descriptions_give_errors_that_name_the_problem() {
-    let config = RobotConfig::builtin();
+    let config = quaid();
     let dir = std::path::Path::new(".");
     // Malformed URDF.
     let err = RobotModel::new(config.clone(), "<robot name=\"x\"><link name=\"a\">", "broken.urdf", dir).unwrap_err();
     assert!(matches!(err, SimError::Urdf { .. }) && err.to_string().contains("broken.urdf"), "{err}");
     // Unknown joint name.
-    let urdf = DEFAULT_URDF.replace("\"rl_knee\"", "\"rl_elbow\"");
+    let urdf = QUAID_URDF.replace("\"rl_knee\"", "\"rl_elbow\"");
     let err = RobotModel::new(config.clone(), &urdf, "renamed.urdf", dir).unwrap_err().to_string();
     assert!(err.contains("rl_knee") && err.contains("rl_elbow"), "{err}");
     // Calibration outside the URDF's joint limits.
-    let urdf = DEFAULT_URDF.replace(r#"<limit lower="-1.6" upper="1.6""#, r#"<limit lower="-1.6" upper="0.05""#);
+    let urdf = QUAID_URDF.replace(r#"<limit lower="-1.6" upper="1.6""#, r#"<limit lower="-1.6" upper="0.05""#);
     let err = RobotModel::new(config, &urdf, "tight.urdf", dir).unwrap_err().to_string();
     assert!(err.contains("fl_hip") && err.contains("limits"), "{err}");
     // A hip and a knee entry swapped: refused before the robot falls.
-    let mut swapped = RobotConfig::builtin();
+    let mut swapped = quaid();
     swapped.joints.swap(2, 3);
-    let err = RobotModel::new(swapped, DEFAULT_URDF, "swapped.toml", dir).unwrap_err().to_string();
+    let err = RobotModel::new(swapped, QUAID_URDF, "swapped.toml", dir).unwrap_err().to_string();
     assert!(err.contains("servo 2") && err.contains("swapped"), "{err}");
     // A stance that kneels (the knee's neutral angle far off): refused, naming the leg.
-    let mut kneeling = RobotConfig::builtin();
+    let mut kneeling = quaid();
     kneeling.joints[1].neutral_rad += 1.2;
     kneeling.joints[1].half_range_rad = 0.1;
-    let err = RobotModel::new(kneeling, DEFAULT_URDF, "kneeling.toml", dir).unwrap_err().to_string();
+    let err = RobotModel::new(kneeling, QUAID_URDF, "kneeling.toml", dir).unwrap_err().to_string();
     assert!(err.contains("stance of leg 0") && err.contains("neutral_rad"), "{err}");
     // Missing files, named.
     let err = RobotModel::load(std::path::Path::new("/nonexistent/robot.toml")).unwrap_err().to_string();
@@ -593,7 +611,7 @@ fn bad_robot_descriptions_give_errors_that_name_the_problem() {
     // A URDF named by a robot config that does not exist.
     let d = std::env::temp_dir().join(format!("quaid-missing-{}", std::process::id()));
     std::fs::create_dir_all(&d).unwrap();
-    std::fs::write(d.join("r.toml"), DEFAULT_ROBOT_CONFIG.replace("urdf/quaid.urdf", "nope.urdf")).unwrap();
+    std::fs::write(d.join("r.toml"), QUAID_ROBOT_CONFIG.replace("urdf/quaid.urdf", "nope.urdf")).unwrap();
     let err = RobotModel::load(&d.join("r.toml")).unwrap_err().to_string();
     assert!(err.contains("nope.urdf") && err.contains("URDF"), "{err}");
     std::fs::remove_dir_all(d).ok();
@@ -722,14 +740,14 @@ fn dc_motor(mut config: RobotConfig) -> RobotConfig {
 /// motion says it was — J·α + m·g·c·sin θ + friction — not what the servo model meant to apply.
 /// Each sample: (leg, joint rate rad/s, torque N·m, supply voltage V).
 fn knee_load_sweep(envelope: quaid_robot::Envelope, masses: [f64; 4]) -> (RobotConfig, Vec<(usize, f32, f32, f32)>) {
-    let mut parts = DEFAULT_URDF.split(r#"<mass value="0.025"/>"#);
+    let mut parts = QUAID_URDF.split(r#"<mass value="0.025"/>"#);
     let mut urdf = parts.next().unwrap().to_string();
     for (m, rest) in masses.iter().zip(parts) {
         urdf += &format!(r#"<mass value="{m}"/>"#);
         urdf += rest;
     }
     let urdf = urdf.replace(r#"iyy="2.78e-5""#, r#"iyy="50""#);
-    let mut config = RobotConfig::builtin();
+    let mut config = quaid();
     config.servo.envelope = envelope;
     let spec = config.servo.clone();
     let model = RobotModel::new(config.clone(), &urdf, "<sweep>", std::path::Path::new(".")).unwrap();
@@ -813,7 +831,7 @@ fn the_lite_robot_keeps_its_servos_at_or_below_sixty_percent_of_stall() {
     let total: f32 = model.config.budget_by_link().iter().map(|(_, g)| g).sum();
     assert!((total - 407.2).abs() < 0.1, "{total} g");
     assert!(model.standing_warning().is_none(), "{:?}", model.standing_warning());
-    eprintln!("statics standing, N·m: quaid-lite {:.3?}, quaid {:.3?}", model.standing_torque_nm, RobotModel::builtin().standing_torque_nm);
+    eprintln!("statics standing, N·m: quaid-lite {:.3?}, quaid {:.3?}", model.standing_torque_nm, RobotModel::builtin_named("quaid").unwrap().standing_torque_nm);
     // Measured (seed 0): standing 7-17 %, the trot's peak 1 s mean 33-45 % (a knee), 1.68 m in
     // 8 s; the shipped robot with the same envelope: 89 % (a knee), 0.31 m (README, "The twin").
     let [stand, gait] = stand_and_gait(&lite(""), &model).unwrap();
@@ -824,7 +842,7 @@ fn the_lite_robot_keeps_its_servos_at_or_below_sixty_percent_of_stall() {
         assert_eq!(m.interventions, 0, "{}", m.scenario);
     }
     assert!(gait.forward_m > 1.2, "the trot made {} m in 8 s", gait.forward_m);
-    let shipped = RobotModel::new(dc_motor(RobotConfig::builtin()), DEFAULT_URDF, "<shipped>", std::path::Path::new(".")).unwrap();
+    let shipped = RobotModel::new(dc_motor(quaid()), QUAID_URDF, "<shipped>", std::path::Path::new(".")).unwrap();
     let [s, g] = stand_and_gait(&twin_config(""), &shipped).unwrap();
     eprint!("quaid (shipped), dc_motor:\n{}", table(&s, &g));
     assert!(g.worst().1 > MARGIN_LIMIT && g.forward_m < gait.forward_m / 2.0, "{:?}, {} m", g.worst(), g.forward_m);
@@ -870,11 +888,11 @@ fn a_mass_budget_that_disagrees_with_the_urdf_is_refused_naming_the_link() {
     let err = RobotModel::new(stray, &urdf, "lite.urdf", &dir).unwrap_err().to_string();
     assert!(err.contains("`tail`"), "{err}");
     // The statics at load warn where standing needs more than 60 % of stall, naming the joint.
-    let heavy = DEFAULT_URDF.replace(r#"<mass value="0.85"/>"#, r#"<mass value="2.0"/>"#);
-    let model = RobotModel::new(RobotConfig::builtin(), &heavy, "<heavy>", std::path::Path::new(".")).unwrap();
+    let heavy = QUAID_URDF.replace(r#"<mass value="0.85"/>"#, r#"<mass value="2.0"/>"#);
+    let model = RobotModel::new(quaid(), &heavy, "<heavy>", std::path::Path::new(".")).unwrap();
     let warning = model.standing_warning().unwrap();
     assert!(warning.contains("_knee") && warning.contains("% of the stall torque"), "{warning}");
-    assert!(RobotModel::builtin().standing_warning().is_none());
+    assert!(RobotModel::builtin_named("quaid").unwrap().standing_warning().is_none());
 }
 
 #[test]

@@ -25,7 +25,7 @@ fn the_quick_experiment_writes_every_artefact_and_continues_where_it_stopped() {
     let out = tmp("experiment");
     let out_s = out.to_str().unwrap();
     quaid(&["experiment", "--quick", "--out", out_s]);
-    let strategies = ["yaw", "uniform", "normal", "uniform_then_normal", "curriculum", "alternating"];
+    let strategies = ["normal", "uniform", "yaw"];
     let courses = ["line-5s", "line-1s", "quasi_circle-5s", "quasi_circle-1s", "figure_eight-5s", "figure_eight-1s"];
     for f in ["summary.md", "results.csv", "experiment.toml", "learning_curves.svg", "learning_curves.png"] {
         non_empty(&out.join(f));
@@ -72,7 +72,7 @@ fn the_quick_experiment_writes_every_artefact_and_continues_where_it_stopped() {
     // --report redraws from what is there, training nothing: the same numbers.
     std::fs::remove_file(out.join("results.csv")).unwrap();
     let stdout = quaid(&["experiment", "--quick", "--report", "--out", out_s]).stdout;
-    assert!(String::from_utf8_lossy(&stdout).contains("6 of 6 runs"), "{}", String::from_utf8_lossy(&stdout));
+    assert!(String::from_utf8_lossy(&stdout).contains("3 of 3 runs"), "{}", String::from_utf8_lossy(&stdout));
     assert_eq!(std::fs::read_to_string(out.join("results.csv")).unwrap(), results);
     assert_eq!(std::fs::metadata(&kept).unwrap().modified().unwrap(), kept_time);
     std::fs::remove_dir_all(out).ok();

@@ -128,3 +128,20 @@ impl ExperimentConfig {
         Ok(config)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shipped_experiments_load_and_every_strategy_makes_a_training_configuration() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
+        for (file, mode) in [("experiment.toml", quaid_learner::config::ActionMode::Direct), ("gait-experiment.toml", quaid_learner::config::ActionMode::Gait)] {
+            let (config, base) = ExperimentConfig::load(&dir.join(file)).unwrap();
+            for s in &config.strategies {
+                let train = config.train_config(&base, s, 0, false).unwrap();
+                assert_eq!(train.action.mode, mode, "{file}: {}", s.name);
+            }
+        }
+    }
+}
