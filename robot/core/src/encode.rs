@@ -1,0 +1,260 @@
+//! What the robot publishes: telemetry, its retained status and its last will (robot/PROTOCOL.md,
+//! "Telemetry", "Status"), as the same JSON bytes as the trainer's codec (`quaid_robot::wire`)
+//! writes for the same message: `v` first, fields in the same order, `f32`s the shortest
+//! round-trip form (ryu, as serde_json), non-finite numbers `null`. serde-json-core writes them.
+
+use serde::Serialize;
+
+use crate::{NUM_SERVOS, SCHEMA_VERSION};
+
+/// The robot's state in its status.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RobotState {
+    Online,
+    Estopped,
+    /// The last will's.
+    #[default]
+    Offline,
+}
+
+/// What the command watchdog is doing.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WatchdogState {
+    #[default]
+    Ok,
+    Hold,
+    Limp,
+}
+
+/// Payloads refused on `cmd` and `estop`, per kind, since boot.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct RejectCounts {
+    pub malformed: u64,
+    pub wrong_version: u64,
+    pub wrong_length: u64,
+    pub non_finite: u64,
+    pub out_of_range: u64,
+    pub too_large: u64,
+}
+
+impl RejectCounts {
+    /// All refusals, every kind.
+    pub fn total(&self) -> u64 {
+        self.malformed + self.wrong_version + self.wrong_length + self.non_finite + self.out_of_range + self.too_large
+    }
+}
+
+/// What happened to the commands that parsed, and the e-stop releases refused.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct CommandCounts {
+    pub applied: u64,
+    pub stale: u64,
+    pub out_of_order: u64,
+    pub wrong_epoch: u64,
+    pub releases_refused: u64,
+    pub estopped: u64,
+    pub watchdog_trips: u64,
+    pub queue_dropped: u64,
+}
+
+/// The robot's retained status.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Status {
+    pub seq: u64,
+    pub t_us: u64,
+    pub state: RobotState,
+    pub watchdog: WatchdogState,
+    pub rejected: RejectCounts,
+    pub commands: CommandCounts,
+    pub last_command_us: u64,
+    pub watchdog_tripped_us: u64,
+}
+
+/// On-board IMU: orientation (w, x, y, z) body to world, angular rate in the body frame.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Imu {
+    pub quat_wxyz: [f32; 4],
+    pub gyro_rad_s: [f32; 3],
+}
+
+/// Forward range sensor: `None` when nothing is in range.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Range {
+    pub distance_m: Option<f32>,
+}
+
+/// One telemetry sample.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Telemetry {
+    pub seq: u64,
+    pub t_us: u64,
+    pub positions: [f32; NUM_SERVOS],
+    pub current_a: [f32; NUM_SERVOS],
+    pub last_cmd_seq: u64,
+    pub imu: Option<Imu>,
+    pub range: Option<Range>,
+}
+
+/// The robot's last will on `status`: exactly these bytes (PROTOCOL.md, "Status").
+pub const LAST_WILL: &[u8] = br#"{"v":2,"seq":0,"t_us":0,"state":"offline"}"#;
+
+/// Largest status or telemetry payload this encoder writes (its worst case, every counter at
+/// 2^64 − 1 and every number the longest `f32`, is under it; tested).
+pub const MAX_ENCODED_BYTES: usize = 1024;
+
+/// The buffer given was too small for the message.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BufferTooSmall;
+
+#[derive(Serialize)]
+struct StatusOut<'a> {
+    v: u32,
+    seq: u64,
+    t_us: u64,
+    state: RobotState,
+    watchdog: WatchdogState,
+    rejected: &'a RejectCounts,
+    commands: &'a CommandCounts,
+    last_command_us: u64,
+    watchdog_tripped_us: u64,
+}
+
+#[derive(Serialize)]
+struct TelemetryOut<'a> {
+    v: u32,
+    seq: u64,
+    t_us: u64,
+    positions: &'a [f32; NUM_SERVOS],
+    current_a: &'a [f32; NUM_SERVOS],
+    last_cmd_seq: u64,
+    imu: &'a Option<Imu>,
+    range: &'a Option<Range>,
+}
+
+#[derive(Serialize)]
+struct WillOut {
+    v: u32,
+    seq: u64,
+    t_us: u64,
+    state: RobotState,
+}
+
+fn write<'b>(msg: &impl Serialize, buf: &'b mut [u8]) -> Result<&'b [u8], BufferTooSmall> {
+    let n = serde_json_core::to_slice(msg, buf).map_err(|_| BufferTooSmall)?;
+    Ok(&buf[..n])
+}
+
+impl Status {
+    /// The status payload.
+    pub fn encode<'b>(&self, buf: &'b mut [u8]) -> Result<&'b [u8], BufferTooSmall> {
+        let s = self;
+        let out = StatusOut {
+            v: SCHEMA_VERSION,
+            seq: s.seq,
+            t_us: s.t_us,
+            state: s.state,
+            watchdog: s.watchdog,
+            rejected: &s.rejected,
+            commands: &s.commands,
+            last_command_us: s.last_command_us,
+            watchdog_tripped_us: s.watchdog_tripped_us,
+        };
+        write(&out, buf)
+    }
+}
+
+impl Telemetry {
+    /// The telemetry payload.
+    pub fn encode<'b>(&self, buf: &'b mut [u8]) -> Result<&'b [u8], BufferTooSmall> {
+        let t = self;
+        let out = TelemetryOut {
+            v: SCHEMA_VERSION,
+            seq: t.seq,
+            t_us: t.t_us,
+            positions: &t.positions,
+            current_a: &t.current_a,
+            last_cmd_seq: t.last_cmd_seq,
+            imu: &t.imu,
+            range: &t.range,
+        };
+        write(&out, buf)
+    }
+}
+
+/// The last will as the encoder writes it (equal to [`LAST_WILL`]; tested).
+pub fn last_will(buf: &mut [u8]) -> Result<&[u8], BufferTooSmall> {
+    write(&WillOut { v: SCHEMA_VERSION, seq: 0, t_us: 0, state: RobotState::Offline }, buf)
+}
+
+#[cfg(test)]
+mod tests {
+    //! Each test is named after the rule of PROTOCOL.md it checks.
+    use super::*;
+
+    #[test]
+    fn status_the_last_will_is_exactly_the_documented_bytes() {
+        let mut buf = [0u8; 64];
+        assert_eq!(last_will(&mut buf).unwrap(), LAST_WILL);
+    }
+
+    #[test]
+    fn status_has_v_first_and_every_counter_named_as_documented() {
+        let s = Status { seq: 3, t_us: 5_000_000, state: RobotState::Online, ..Status::default() };
+        let mut buf = [0u8; MAX_ENCODED_BYTES];
+        let text = core::str::from_utf8(s.encode(&mut buf).unwrap()).unwrap();
+        assert_eq!(
+            text,
+            r#"{"v":2,"seq":3,"t_us":5000000,"state":"online","watchdog":"ok","rejected":{"malformed":0,"wrong_version":0,"wrong_length":0,"non_finite":0,"out_of_range":0,"too_large":0},"commands":{"applied":0,"stale":0,"out_of_order":0,"wrong_epoch":0,"releases_refused":0,"estopped":0,"watchdog_trips":0,"queue_dropped":0},"last_command_us":0,"watchdog_tripped_us":0}"#
+        );
+    }
+
+    #[test]
+    fn payloads_the_largest_status_and_telemetry_fit_the_1024_byte_limit() {
+        let c = u64::MAX;
+        let s = Status {
+            seq: c,
+            t_us: c,
+            state: RobotState::Estopped,
+            watchdog: WatchdogState::Hold,
+            rejected: RejectCounts { malformed: c, wrong_version: c, wrong_length: c, non_finite: c, out_of_range: c, too_large: c },
+            commands: CommandCounts { applied: c, stale: c, out_of_order: c, wrong_epoch: c, releases_refused: c, estopped: c, watchdog_trips: c, queue_dropped: c },
+            last_command_us: c,
+            watchdog_tripped_us: c,
+        };
+        let mut buf = [0u8; MAX_ENCODED_BYTES];
+        assert!(s.encode(&mut buf).unwrap().len() <= crate::MAX_PAYLOAD_BYTES);
+        // The longest f32 text ryu writes: a negative subnormal with nine digits.
+        let x = -1.1754942e-38f32;
+        let t = Telemetry {
+            seq: c,
+            t_us: c,
+            positions: [x; NUM_SERVOS],
+            current_a: [x; NUM_SERVOS],
+            last_cmd_seq: c,
+            imu: Some(Imu { quat_wxyz: [x; 4], gyro_rad_s: [x; 3] }),
+            range: Some(Range { distance_m: Some(x) }),
+        };
+        assert!(t.encode(&mut buf).unwrap().len() <= crate::MAX_PAYLOAD_BYTES);
+    }
+
+    #[test]
+    fn telemetry_writes_non_finite_numbers_as_null_and_absent_sensors_as_null() {
+        let t = Telemetry {
+            seq: 7,
+            t_us: 350_000,
+            positions: [0.01, -0.02, 0.0, 0.0, f32::NAN, 0.0, 0.0, 1.0],
+            current_a: [0.21; NUM_SERVOS],
+            last_cmd_seq: 42,
+            imu: None,
+            range: Some(Range { distance_m: None }),
+        };
+        let mut buf = [0u8; MAX_ENCODED_BYTES];
+        let text = core::str::from_utf8(t.encode(&mut buf).unwrap()).unwrap();
+        assert_eq!(
+            text,
+            r#"{"v":2,"seq":7,"t_us":350000,"positions":[0.01,-0.02,0.0,0.0,null,0.0,0.0,1.0],"current_a":[0.21,0.21,0.21,0.21,0.21,0.21,0.21,0.21],"last_cmd_seq":42,"imu":null,"range":{"distance_m":null}}"#
+        );
+    }
+}
