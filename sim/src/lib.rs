@@ -16,6 +16,7 @@ pub mod device;
 mod error;
 pub mod margin;
 mod mocap;
+pub mod protocol;
 pub mod report;
 pub mod scripted;
 mod sensors;

@@ -420,7 +420,8 @@ impl Twin {
         let calib = &self.model.config.joints;
         let positions = std::array::from_fn(|i| {
             let servo_angle = self.state.servos[i].readback(states[i].0 - self.trim_error_rad[i], &mut self.state.streams.readback);
-            calib[i].to_normalized(servo_angle)
+            // The core's calibration, the one the firmware runs (robot/core).
+            crate::protocol::joint(&calib[i]).normalized(servo_angle)
         });
         let imu = self.imu.as_ref().map(|imu| imu.read(self.state.time_s, &pose, self.world.body_angvel(), &mut self.state.streams.imu));
         let range = self.range.as_ref().map(|r| r.read(&pose, &mut self.state.streams.range));
@@ -443,7 +444,7 @@ impl Twin {
         while self.state.pending.front().is_some_and(|c| c.apply_at_s <= self.state.time_s + 1e-9) {
             let Some(cmd) = self.state.pending.pop_front() else { break };
             for (i, servo) in self.state.servos.iter_mut().enumerate() {
-                servo.set_target(self.model.config.joints[i].to_angle(cmd.targets[i]));
+                servo.set_target(crate::protocol::joint(&self.model.config.joints[i]).angle(cmd.targets[i]));
             }
             self.state.last_cmd_seq = cmd.seq;
             self.state.stats.commands_applied += 1;

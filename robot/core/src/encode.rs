@@ -1,15 +1,16 @@
 //! What the robot publishes: telemetry, its retained status and its last will (robot/PROTOCOL.md,
 //! "Telemetry", "Status"), as the same JSON bytes as the trainer's codec (`quaid_robot::wire`)
-//! writes for the same message: `v` first, fields in the same order, `f32`s the shortest
-//! round-trip form (ryu, as serde_json), non-finite numbers `null`. serde-json-core writes them.
-
-use serde::Serialize;
+//! writes for the same message: `v` first, fields in the same order, integers by `itoa` and
+//! `f32`s by `zmij` (serde_json's own formatters: `2.5e+21`), non-finite numbers `null`.
+//!
+//! Why not serde-json-core's serializer: it formats floats with ryu (`2.5e21`), serde_json
+//! with zmij, and the bytes must be the same (`tests/tests/core_parity.rs`). The messages have a
+//! fixed shape, so a small writer into the caller's buffer does it.
 
 use crate::{NUM_SERVOS, SCHEMA_VERSION};
 
 /// The robot's state in its status.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum RobotState {
     Online,
     Estopped,
@@ -19,8 +20,7 @@ pub enum RobotState {
 }
 
 /// What the command watchdog is doing.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum WatchdogState {
     #[default]
     Ok,
@@ -29,7 +29,7 @@ pub enum WatchdogState {
 }
 
 /// Payloads refused on `cmd` and `estop`, per kind, since boot.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct RejectCounts {
     pub malformed: u64,
     pub wrong_version: u64,
@@ -47,7 +47,7 @@ impl RejectCounts {
 }
 
 /// What happened to the commands that parsed, and the e-stop releases refused.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct CommandCounts {
     pub applied: u64,
     pub stale: u64,
@@ -73,14 +73,14 @@ pub struct Status {
 }
 
 /// On-board IMU: orientation (w, x, y, z) body to world, angular rate in the body frame.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Imu {
     pub quat_wxyz: [f32; 4],
     pub gyro_rad_s: [f32; 3],
 }
 
 /// Forward range sensor: `None` when nothing is in range.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Range {
     pub distance_m: Option<f32>,
 }
@@ -108,84 +108,135 @@ pub const MAX_ENCODED_BYTES: usize = 1024;
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct BufferTooSmall;
 
-#[derive(Serialize)]
-struct StatusOut<'a> {
-    v: u32,
-    seq: u64,
-    t_us: u64,
-    state: RobotState,
-    watchdog: WatchdogState,
-    rejected: &'a RejectCounts,
-    commands: &'a CommandCounts,
-    last_command_us: u64,
-    watchdog_tripped_us: u64,
+impl RobotState {
+    /// The name on the wire.
+    pub fn name(self) -> &'static str {
+        match self {
+            RobotState::Online => "online",
+            RobotState::Estopped => "estopped",
+            RobotState::Offline => "offline",
+        }
+    }
 }
 
-#[derive(Serialize)]
-struct TelemetryOut<'a> {
-    v: u32,
-    seq: u64,
-    t_us: u64,
-    positions: &'a [f32; NUM_SERVOS],
-    current_a: &'a [f32; NUM_SERVOS],
-    last_cmd_seq: u64,
-    imu: &'a Option<Imu>,
-    range: &'a Option<Range>,
+impl WatchdogState {
+    /// The name on the wire.
+    pub fn name(self) -> &'static str {
+        match self {
+            WatchdogState::Ok => "ok",
+            WatchdogState::Hold => "hold",
+            WatchdogState::Limp => "limp",
+        }
+    }
 }
 
-#[derive(Serialize)]
-struct WillOut {
-    v: u32,
-    seq: u64,
-    t_us: u64,
-    state: RobotState,
+/// Appends JSON text to a buffer; any overflow is remembered and reported at the end.
+struct Writer<'b> {
+    buf: &'b mut [u8],
+    len: usize,
+    full: bool,
 }
 
-fn write<'b>(msg: &impl Serialize, buf: &'b mut [u8]) -> Result<&'b [u8], BufferTooSmall> {
-    let n = serde_json_core::to_slice(msg, buf).map_err(|_| BufferTooSmall)?;
-    Ok(&buf[..n])
+impl<'b> Writer<'b> {
+    fn new(buf: &'b mut [u8]) -> Self {
+        Writer { buf, len: 0, full: false }
+    }
+
+    fn raw(&mut self, s: &str) -> &mut Self {
+        match self.buf.get_mut(self.len..self.len + s.len()) {
+            Some(dst) => {
+                dst.copy_from_slice(s.as_bytes());
+                self.len += s.len();
+            }
+            None => self.full = true,
+        }
+        self
+    }
+
+    /// `"name":` (after a comma unless it opens the object).
+    fn key(&mut self, name: &str) -> &mut Self {
+        let first = self.len > 0 && self.buf[self.len - 1] == b'{';
+        if !first {
+            self.raw(",");
+        }
+        self.raw("\"").raw(name).raw("\":")
+    }
+
+    fn u64(&mut self, name: &str, n: u64) -> &mut Self {
+        self.key(name).raw(itoa::Buffer::new().format(n))
+    }
+
+    fn str(&mut self, name: &str, s: &str) -> &mut Self {
+        self.key(name).raw("\"").raw(s).raw("\"")
+    }
+
+    fn f32_value(&mut self, x: f32) -> &mut Self {
+        if x.is_finite() { self.raw(zmij::Buffer::new().format_finite(x)) } else { self.raw("null") }
+    }
+
+    fn f32s(&mut self, name: &str, xs: &[f32]) -> &mut Self {
+        self.key(name).raw("[");
+        for (i, &x) in xs.iter().enumerate() {
+            if i > 0 {
+                self.raw(",");
+            }
+            self.f32_value(x);
+        }
+        self.raw("]")
+    }
+
+    fn finish(self) -> Result<&'b [u8], BufferTooSmall> {
+        if self.full { Err(BufferTooSmall) } else { Ok(&self.buf[..self.len]) }
+    }
+}
+
+fn header<'w, 'b>(w: &'w mut Writer<'b>, seq: u64, t_us: u64) -> &'w mut Writer<'b> {
+    w.raw("{").u64("v", u64::from(SCHEMA_VERSION)).u64("seq", seq).u64("t_us", t_us)
 }
 
 impl Status {
     /// The status payload.
     pub fn encode<'b>(&self, buf: &'b mut [u8]) -> Result<&'b [u8], BufferTooSmall> {
-        let s = self;
-        let out = StatusOut {
-            v: SCHEMA_VERSION,
-            seq: s.seq,
-            t_us: s.t_us,
-            state: s.state,
-            watchdog: s.watchdog,
-            rejected: &s.rejected,
-            commands: &s.commands,
-            last_command_us: s.last_command_us,
-            watchdog_tripped_us: s.watchdog_tripped_us,
-        };
-        write(&out, buf)
+        let (r, c) = (&self.rejected, &self.commands);
+        let mut w = Writer::new(buf);
+        header(&mut w, self.seq, self.t_us).str("state", self.state.name()).str("watchdog", self.watchdog.name());
+        w.key("rejected").raw("{");
+        w.u64("malformed", r.malformed).u64("wrong_version", r.wrong_version).u64("wrong_length", r.wrong_length);
+        w.u64("non_finite", r.non_finite).u64("out_of_range", r.out_of_range).u64("too_large", r.too_large).raw("}");
+        w.key("commands").raw("{");
+        w.u64("applied", c.applied).u64("stale", c.stale).u64("out_of_order", c.out_of_order).u64("wrong_epoch", c.wrong_epoch);
+        w.u64("releases_refused", c.releases_refused).u64("estopped", c.estopped).u64("watchdog_trips", c.watchdog_trips);
+        w.u64("queue_dropped", c.queue_dropped).raw("}");
+        w.u64("last_command_us", self.last_command_us).u64("watchdog_tripped_us", self.watchdog_tripped_us).raw("}");
+        w.finish()
     }
 }
 
 impl Telemetry {
     /// The telemetry payload.
     pub fn encode<'b>(&self, buf: &'b mut [u8]) -> Result<&'b [u8], BufferTooSmall> {
-        let t = self;
-        let out = TelemetryOut {
-            v: SCHEMA_VERSION,
-            seq: t.seq,
-            t_us: t.t_us,
-            positions: &t.positions,
-            current_a: &t.current_a,
-            last_cmd_seq: t.last_cmd_seq,
-            imu: &t.imu,
-            range: &t.range,
+        let mut w = Writer::new(buf);
+        header(&mut w, self.seq, self.t_us).f32s("positions", &self.positions).f32s("current_a", &self.current_a);
+        w.u64("last_cmd_seq", self.last_cmd_seq);
+        match &self.imu {
+            Some(imu) => w.key("imu").raw("{").f32s("quat_wxyz", &imu.quat_wxyz).f32s("gyro_rad_s", &imu.gyro_rad_s).raw("}"),
+            None => w.key("imu").raw("null"),
         };
-        write(&out, buf)
+        match &self.range {
+            Some(Range { distance_m: Some(d) }) => w.key("range").raw("{").key("distance_m").f32_value(*d).raw("}"),
+            Some(Range { distance_m: None }) => w.key("range").raw("{").key("distance_m").raw("null").raw("}"),
+            None => w.key("range").raw("null"),
+        };
+        w.raw("}");
+        w.finish()
     }
 }
 
 /// The last will as the encoder writes it (equal to [`LAST_WILL`]; tested).
 pub fn last_will(buf: &mut [u8]) -> Result<&[u8], BufferTooSmall> {
-    write(&WillOut { v: SCHEMA_VERSION, seq: 0, t_us: 0, state: RobotState::Offline }, buf)
+    let mut w = Writer::new(buf);
+    header(&mut w, 0, 0).str("state", RobotState::Offline.name()).raw("}");
+    w.finish()
 }
 
 #[cfg(test)]
