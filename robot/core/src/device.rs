@@ -265,6 +265,11 @@ impl Device {
         self.targets.map_or(Drive::Stand, Drive::Targets)
     }
 
+    /// The last applied command's targets (`None` before the first).
+    pub fn last_targets(&self) -> Option<[f32; NUM_SERVOS]> {
+        self.targets
+    }
+
     /// `seq` of the last applied command (0 before the first), as telemetry reports it.
     pub fn last_cmd_seq(&self) -> u64 {
         self.last_applied_seq

@@ -1,0 +1,106 @@
+//! The robot's I²C hardware: a PCA9685 for the eight servo pulses at 50 Hz (the C3 has six LEDC
+//! channels, not eight) and an INA219 on the servos' supply, sharing one bus. The PCA9685's
+//! /OE line is wired too: high turns every output off in hardware (at boot, until the driver is
+//! configured, and whenever the robot goes limp).
+
+use core::cell::RefCell;
+
+use embedded_hal_bus::i2c::RefCellDevice;
+use esp_hal::Blocking;
+use esp_hal::gpio::Output as Pin;
+use esp_hal::i2c::master::I2c;
+use pwm_pca9685::{Address, Channel, Pca9685};
+
+use crate::handler::Output;
+
+pub type Bus = RefCell<I2c<'static, Blocking>>;
+type Dev = RefCellDevice<'static, I2c<'static, Blocking>>;
+type I2cError = esp_hal::i2c::master::Error;
+
+/// The PCA9685's internal oscillator, Hz (its datasheet: 25 MHz, ±a few %: the calibration's
+/// `center_us` absorbs the error).
+const OSCILLATOR_HZ: f32 = 25_000_000.0;
+/// Prescale for 50 Hz: round(25 MHz / (4096 × 50 Hz)) − 1 = 121, i.e. 50.03 Hz.
+const PRESCALE: u8 = 121;
+
+/// The PCA9685 counts for a pulse of `us` microseconds (4096 counts per PWM period; one count is
+/// ≈ 4.9 µs, so a pulse is set to within ≈ 2.4 µs, about 0.34° of a D85MG).
+fn counts(us: u16) -> u16 {
+    let period_us = 1e6 * (f32::from(PRESCALE) + 1.0) * 4096.0 / OSCILLATOR_HZ;
+    ((f32::from(us) * 4096.0 / period_us) + 0.5).min(4095.0) as u16
+}
+
+pub struct Servos {
+    pwm: Pca9685<Dev>,
+    /// /OE, active low.
+    oe: Pin<'static>,
+    last: Option<Output>,
+}
+
+impl Servos {
+    /// Configures the PCA9685 (totem-pole outputs, 50 Hz) with every output off.
+    pub fn new(bus: &'static Bus, mut oe: Pin<'static>) -> Result<Self, pwm_pca9685::Error<I2cError>> {
+        oe.set_high();
+        let mut pwm = Pca9685::new(RefCellDevice::new(bus), Address::default())?;
+        pwm.set_prescale(PRESCALE)?;
+        for c in 0..16u8 {
+            pwm.set_channel_full_off(Channel::try_from(c).map_err(|_| pwm_pca9685::Error::InvalidInputData)?)?;
+        }
+        pwm.enable()?;
+        Ok(Servos { pwm, oe, last: None })
+    }
+
+    /// Writes `out` if it changed since the last write.
+    pub fn write(&mut self, out: Output) -> Result<(), pwm_pca9685::Error<I2cError>> {
+        if self.last == Some(out) {
+            return Ok(());
+        }
+        match out {
+            Output::Pulses(us) => {
+                for (i, &p) in us.iter().enumerate() {
+                    let channel = Channel::try_from(i as u8).map_err(|_| pwm_pca9685::Error::InvalidInputData)?;
+                    self.pwm.set_channel_on_off(channel, 0, counts(p))?;
+                }
+                self.oe.set_low();
+            }
+            Output::Off => {
+                self.oe.set_high();
+                for i in 0..us_len() {
+                    let channel = Channel::try_from(i as u8).map_err(|_| pwm_pca9685::Error::InvalidInputData)?;
+                    self.pwm.set_channel_full_off(channel)?;
+                }
+            }
+        }
+        self.last = Some(out);
+        Ok(())
+    }
+
+    /// Forgets what was written (after a bus error: the next write writes everything again).
+    pub fn invalidate(&mut self) {
+        self.last = None;
+    }
+}
+
+const fn us_len() -> usize {
+    quaid_core::NUM_SERVOS
+}
+
+/// The servos' supply current from the INA219's shunt voltage.
+pub struct Supply {
+    ina: ina219::SyncIna219<Dev, ina219::calibration::UnCalibrated>,
+    shunt_ohm: f32,
+}
+
+impl Supply {
+    pub fn new(bus: &'static Bus, address: u8, shunt_ohm: f32) -> Option<Self> {
+        let address = ina219::address::Address::from_byte(address).ok()?;
+        let ina = ina219::SyncIna219::new(RefCellDevice::new(bus), address).ok()?;
+        Some(Supply { ina, shunt_ohm })
+    }
+
+    /// The current, amperes (`None`: the sensor did not answer).
+    pub fn current_a(&mut self) -> Option<f32> {
+        let uv = self.ina.shunt_voltage().ok()?.shunt_voltage_uv();
+        Some(uv as f32 * 1e-6 / self.shunt_ohm)
+    }
+}
