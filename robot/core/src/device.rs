@@ -98,6 +98,8 @@ pub struct Device {
     last_command_us: Option<u64>,
     /// Smallest (arrival − t_us) of this stream: the clock offset plus the quickest delivery.
     min_delay_us: Option<i64>,
+    /// The epoch whose clock `min_delay_us` measures.
+    delay_epoch: Option<u64>,
     targets: Option<[f32; NUM_SERVOS]>,
     /// `seq` of the last applied command (0 before the first): telemetry's acknowledgement.
     last_applied_seq: u64,
@@ -116,6 +118,7 @@ impl Device {
             last_status_us: None,
             last_command_us: None,
             min_delay_us: None,
+            delay_epoch: None,
             targets: None,
             last_applied_seq: 0,
             telemetry_seq: 0,
@@ -176,9 +179,7 @@ impl Device {
             return Err(Refusal::Estopped);
         }
         match self.streams.admit(cmd.epoch, cmd.seq) {
-            // A new trainer stream: its clock is another one.
-            Ok(true) => self.min_delay_us = None,
-            Ok(false) => {}
+            Ok(_) => {}
             Err(StreamRefusal::WrongEpoch) => {
                 c.wrong_epoch += 1;
                 return Err(Refusal::WrongEpoch);
@@ -187,6 +188,12 @@ impl Device {
                 c.out_of_order += 1;
                 return Err(Refusal::OutOfOrder);
             }
+        }
+        // A new trainer stream (bound by this command or by its release before it): its clock is
+        // another one.
+        if self.delay_epoch != Some(cmd.epoch) {
+            self.delay_epoch = Some(cmd.epoch);
+            self.min_delay_us = None;
         }
         // Staleness by `t_us` needs a clock that runs while commands are late.
         if !self.cfg.lockstep {

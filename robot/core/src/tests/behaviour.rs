@@ -62,6 +62,20 @@ fn servo_command_a_command_later_than_stale_ms_behind_the_quickest_is_stale() {
 }
 
 #[test]
+fn servo_command_a_trainer_that_released_before_its_first_command_is_timed_by_its_own_clock() {
+    let mut d = Device::new(Config::default());
+    // The first trainer's clock is 9 s ahead of the robot's.
+    d.command(&cmd(1, 1, 9_000 * MS, 0.0), 0).unwrap();
+    // A new trainer, its clock at the robot's, releases an e-stop first (binding its epoch) ...
+    d.estop(&estop(Some(2), 1, true)).unwrap();
+    d.estop(&estop(Some(2), 2, false)).unwrap();
+    // ... then commands: measured against its own clock, not the old trainer's 9 s offset.
+    d.command(&cmd(2, 1, 100 * MS, 0.0), 100 * MS).unwrap();
+    d.command(&cmd(2, 2, 150 * MS, 0.0), 150 * MS).unwrap();
+    assert_eq!(d.status().commands.stale, 0);
+}
+
+#[test]
 fn twin_in_lockstep_checks_seq_only_and_a_limp_watchdog_is_reported_but_leaves_the_servos() {
     let mut d = Device::new(Config { lockstep: true, watchdog: SafeMode::Limp, ..Config::default() });
     d.command(&cmd(1, 1, 0, 0.3), 0).unwrap();
