@@ -3,7 +3,8 @@
 
 use core::fmt;
 
-use crate::json::{self, Member, Num};
+use crate::json::{self, Member};
+use crate::number::Num;
 use crate::{MAX_COUNTER, MAX_PAYLOAD_BYTES, NUM_SERVOS, SCHEMA_VERSION};
 
 /// Why a payload was refused; each kind has its counter in the status (`rejected`).

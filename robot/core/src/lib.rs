@@ -15,6 +15,7 @@ pub mod decode;
 pub mod device;
 pub mod encode;
 mod json;
+mod number;
 mod pow10;
 pub mod streams;
 
