@@ -61,7 +61,8 @@ pub struct Rejected {
 
 impl fmt::Display for Rejected {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: ", self.kind.name())?;
+        // The kind as the trainer's codec writes it (`TooLarge: …`): the twin's log reads the same.
+        write!(f, "{:?}: ", self.kind)?;
         match self.detail {
             Detail::TooLarge { bytes } => write!(f, "{bytes} bytes, limit {MAX_PAYLOAD_BYTES}"),
             Detail::NotUtf8 { at } => write!(f, "not UTF-8 at byte {at}"),

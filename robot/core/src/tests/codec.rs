@@ -105,7 +105,7 @@ fn servo_command_a_target_not_finite_is_non_finite_and_outside_minus_1_to_1_out_
     assert_eq!(kind(cmd(r#""targets":[0,0,0,1.5,0,0,0,0]"#).as_bytes()), RejectKind::OutOfRange);
     assert_eq!(kind(cmd(r#""targets":[0,0,0,-1.0000001,0,0,0,0]"#).as_bytes()), RejectKind::OutOfRange);
     let e = decode::command(cmd(r#""targets":[0,0,0,0,0,0,0,-2]"#).as_bytes()).unwrap_err();
-    assert_eq!(e.to_string(), "out_of_range: targets[7] = -2 is outside [-1, 1]");
+    assert_eq!(e.to_string(), "OutOfRange: targets[7] = -2 is outside [-1, 1]");
     assert!(decode::command(cmd(r#""targets":[1,-1,1.0,-1.0,-0,0e0,1e-50,0.99999994]"#).as_bytes()).is_ok());
 }
 
