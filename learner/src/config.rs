@@ -44,11 +44,6 @@ pub struct RunConfig {
     pub episodes: usize,
     pub episode_steps: usize,
     pub warmup_steps: usize,
-    /// The warm-up's random actions: 0: uniform over [−1, 1] (TD3's and the paper's); > 0:
-    /// N(0, σ = this) per action, clamped, around the zero action (direct mode: the standing
-    /// pose). Not in the paper.
-    #[serde(default)]
-    pub warmup_sigma: f64,
     pub exploration_noise: f64,
     /// Gait mode: a steering offset N(0, σ = this), drawn every `turn_noise_hold_steps` steps,
     /// added to the left stride action and taken from the right one, so that exploration turns
@@ -281,7 +276,6 @@ impl TrainConfig {
         let r = &self.run;
         ensure!(r.episodes > 0, "run.episodes must be at least 1");
         ensure!(r.episode_steps > 0, "run.episode_steps must be at least 1, got 0");
-        ensure!(r.warmup_sigma.is_finite() && r.warmup_sigma >= 0.0, "run.warmup_sigma must be ≥ 0, got {}", r.warmup_sigma);
         ensure!(r.exploration_noise.is_finite() && r.exploration_noise >= 0.0, "run.exploration_noise must be ≥ 0, got {}", r.exploration_noise);
         ensure!(r.turn_noise.is_finite() && r.turn_noise >= 0.0, "run.turn_noise must be ≥ 0, got {}", r.turn_noise);
         ensure!(r.turn_noise == 0.0 || self.action.mode == ActionMode::Gait, "run.turn_noise = {} steers through the stride actions of action.mode = \"gait\" (this configuration's mode is direct: set run.turn_noise = 0)", r.turn_noise);

@@ -10,7 +10,7 @@ use serde::Serialize;
 
 use crate::config::TrainConfig;
 use crate::env::{EpisodeKind, Environment};
-use crate::episode::{Agent, run_episode};
+use crate::rtd3::{Agent, run_episode};
 use crate::record::{TestRound, mean_round};
 use crate::run_dir::RunDir;
 

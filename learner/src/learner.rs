@@ -1,6 +1,6 @@
-//! The learner: replay and TD3 updates, run in the control loop (`sync`) or on its own thread
-//! (`concurrent`, the learner as a service that transitions are sent to and that publishes
-//! policy snapshots).
+//! The learner ([`SyncLearner`]: replay and TD3 updates) run in the control loop (`sync`) or on
+//! its own thread (`concurrent`, the learner as a service that transitions are sent to and that
+//! publishes policy snapshots).
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -18,17 +18,7 @@ use crate::checkpoint::save_checkpoint;
 use crate::config::TrainConfig;
 use crate::record::TestRound;
 use crate::replay::{LogMark, Replay};
-
-pub(crate) struct SyncLearner {
-    td3: Td3,
-    replay: Replay,
-    rng: ChaCha8Rng,
-    credit: f64,
-    /// Transitions received (the learner service's clock for warm-up and updates_per_step).
-    received: u64,
-    log: Box<dyn Write + Send>,
-    config: TrainConfig,
-}
+use crate::rtd3::SyncLearner;
 
 /// Where a learner stands beside its networks, for resuming ([`SyncLearner::save_training`]).
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
@@ -42,16 +32,6 @@ pub(crate) struct LearnerState {
 }
 
 impl SyncLearner {
-    /// A learner that logs its updates to `log` (`updates.csv`).
-    pub(crate) fn new(td3: Td3, replay: Replay, rng: ChaCha8Rng, log: Box<dyn Write + Send>, config: TrainConfig) -> Self {
-        Self { td3, replay, rng, credit: 0.0, received: 0, log, config }
-    }
-
-    /// A learner going on from `state` (`td3` and `replay` restored already).
-    pub(crate) fn resumed(td3: Td3, replay: Replay, state: LearnerState, log: Box<dyn Write + Send>, config: TrainConfig) -> Self {
-        Self { td3, replay, rng: state.rng, credit: state.credit, received: state.received, log, config }
-    }
-
     /// Writes the networks, optimizers and update count into `dir`, syncs the replay log and
     /// `updates.csv`; returns the rest of where the learner stands.
     fn save_training(&mut self, dir: &Path) -> Result<LearnerState> {
@@ -59,40 +39,6 @@ impl SyncLearner {
         self.td3.save_training(dir)?;
         let replay = self.replay.sync_log()?;
         Ok(LearnerState { rng: self.rng.clone(), credit: self.credit, received: self.received, updates: self.td3.updates(), replay })
-    }
-
-    /// Stores a transition and runs the updates it has earned.
-    fn observe(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool, step: u64) -> Result<()> {
-        self.replay.push(s, a, r, s2, done);
-        self.received += 1;
-        if step < self.config.run.warmup_steps as u64 || self.replay.len() < self.config.td3.batch_size {
-            return Ok(());
-        }
-        self.credit += self.config.run.updates_per_step;
-        while self.credit >= 1.0 {
-            self.update(step)?;
-        }
-        Ok(())
-    }
-
-    /// Stores a transition that is no step of its own (a mirror image): no updates for it.
-    fn store(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool) {
-        self.replay.push(s, a, r, s2, done);
-    }
-
-    /// One TD3 update on a fresh minibatch, logged; spends one unit of credit.
-    fn update(&mut self, step: u64) -> Result<quaid_models::UpdateStats> {
-        self.credit -= 1.0;
-        let batch = self.replay.sample(self.config.td3.batch_size, &mut self.rng);
-        let stats = self.td3.update(&batch);
-        for (what, v) in [("the critic loss", Some(stats.critic_loss)), ("the actor loss", stats.actor_loss), ("the mean Q", Some(stats.q_mean))] {
-            if v.is_some_and(|v| !v.is_finite()) {
-                return Err(crate::LearnerError::Diverged { update: self.td3.updates(), what: what.into() }.into());
-            }
-        }
-        let actor = stats.actor_loss.map(|l| l.to_string()).unwrap_or_default();
-        writeln!(self.log, "{},{step},{},{actor},{}", self.td3.updates(), stats.critic_loss, stats.q_mean)?;
-        Ok(stats)
     }
 }
 
@@ -137,7 +83,7 @@ impl LearnerService {
     /// Starts the service with `td3`'s networks and an empty or filled `replay`; `seed` drives
     /// minibatch sampling and `log` receives `updates.csv` rows.
     pub fn start(td3: Td3, replay: Replay, seed: u64, log: Box<dyn Write + Send>, config: TrainConfig) -> Self {
-        Self::from_learner(SyncLearner::new(td3, replay, ChaCha8Rng::seed_from_u64(seed), log, config))
+        Self::from_learner(SyncLearner { td3, replay, rng: ChaCha8Rng::seed_from_u64(seed), credit: 0.0, received: 0, log, config })
     }
 
     fn from_learner(learner: SyncLearner) -> Self {

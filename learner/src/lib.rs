@@ -6,14 +6,13 @@ pub mod checkpoint;
 pub mod config;
 pub mod env;
 mod error;
-pub mod episode;
 pub mod eval;
-mod explorer;
 pub mod heading;
 pub mod learner;
 pub mod logs;
 pub mod record;
 pub mod replay;
+pub mod rtd3;
 pub mod run_dir;
 pub mod train;
 

@@ -25,7 +25,7 @@ pub fn read_tests(path: &Path) -> Result<Vec<TestRound>> {
 }
 
 pub(crate) fn csv(path: &Path, header: &str) -> Result<BufWriter<File>> {
-    let mut w = BufWriter::new(File::create(&path).with_context(|| format!("creating {}", path.display()))?);
+    let mut w = BufWriter::new(File::create(path).with_context(|| format!("creating {}", path.display()))?);
     writeln!(w, "{header}")?;
     Ok(w)
 }
@@ -46,7 +46,7 @@ pub(crate) fn csv_resumed(path: &Path, covered: Covered) -> Result<BufWriter<Fil
     let keep = match covered {
         Covered::Bytes(b) => b,
         Covered::Lines(n) => {
-            let text = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+            let text = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
             let ends: Vec<usize> = text.iter().enumerate().filter(|(_, b)| **b == b'\n').map(|(i, _)| i + 1).take(n as usize).collect();
             match (n, ends.last()) {
                 (0, _) => 0,

@@ -1,9 +1,6 @@
-//! R-TD3 training runs: the control loop, the two update schedules, test episodes, checkpoints,
-//! CSV logs and a progress bar.
-//!
-//! The agent's state is `[observation ‖ GRU hidden]`: the frozen encoder is reset at every
-//! episode start and stepped once per observation, and that state is what the replay buffer,
-//! the actor and the critics see.
+//! A training run's plumbing around the algorithm ([`crate::rtd3`]): setting it up fresh or
+//! from its resumable checkpoint, its CSV logs, progress bar, checkpoints and summary, and what
+//! it keeps when the link, the robot or the networks fail.
 
 
 use std::fs::File;
@@ -16,19 +13,18 @@ use indicatif::{ProgressBar, ProgressStyle};
 use quaid_models::Td3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::Normal;
+use quaid_models::GruEncoder;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Schedule, TrainConfig};
-use crate::env::{EpisodeKind, Environment};
-use crate::episode::{run_episode, test_round};
-use crate::explorer::Explorer;
-use crate::record::TestRound;
-use crate::eval::{candidate_steps, prune_candidates, select};
 use crate::checkpoint::{write_checkpoint, write_meta};
-use crate::learner::{Learner, LearnerState, SyncLearner};
+use crate::config::{Schedule, TrainConfig};
+use crate::env::Environment;
+use crate::eval::{candidate_steps, prune_candidates, select};
+use crate::learner::{Learner, LearnerState};
 use crate::logs::{Covered, csv, csv_resumed, write_episode, write_row};
+use crate::record::{EpisodeRecord, TestRound};
 use crate::replay::Replay;
+use crate::rtd3::{self, SyncLearner};
 use crate::run_dir::RunDir;
 
 /// Overrides from the command line.
@@ -74,23 +70,24 @@ pub struct RunSummary {
 /// Where a run stands between two episodes: `trainer.bin` of its resumable checkpoint (postcard:
 /// every float exactly as it was; JSON's text floats need not read back to the same bits).
 #[derive(Clone, Debug, Serialize, Deserialize)]
-struct Progress {
-    total: u64,
-    step: u64,
-    episode: usize,
+pub(crate) struct Progress {
+    /// Steps to train to.
+    pub(crate) total: u64,
+    pub(crate) step: u64,
+    pub(crate) episode: usize,
     /// The exploration stream (warm-up actions and noise).
-    rng: ChaCha8Rng,
-    best: Option<TestRound>,
-    last: Option<TestRound>,
-    curve: Vec<TestRound>,
-    interventions: f64,
+    pub(crate) rng: ChaCha8Rng,
+    pub(crate) best: Option<TestRound>,
+    pub(crate) last: Option<TestRound>,
+    pub(crate) curve: Vec<TestRound>,
+    pub(crate) interventions: f64,
     learner: LearnerState,
     /// Bytes of `episodes.csv` and `tests.csv` the checkpoint covers (`updates.csv`: one row
     /// per update).
     episodes_csv_bytes: u64,
     tests_csv_bytes: u64,
     /// Wall time of the run before, seconds.
-    wall_s: f64,
+    pub(crate) wall_s: f64,
 }
 
 const UPDATES_HEADER: &str = "update,step,critic_loss,actor_loss,q_mean";
@@ -130,20 +127,20 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, dir: &RunDir, options: &
     let out = dir.path();
     ensure!(!config.run.mirror || env.mirror().is_some(), "run.mirror = true, but this environment has no left-right mirror map");
     let device = quaid_models::burn::prelude::Device::flex();
-    let (obs_dim, act_dim, stride) = (env.obs_dim(), env.act_dim(), env.stride_actions());
+    let (obs_dim, act_dim) = (env.obs_dim(), env.act_dim());
     let encoder = config.encoder(obs_dim, &device);
     let state_dim = obs_dim + encoder.hidden();
     let mut td3 = Td3::new(config.td3.clone(), state_dim, act_dim, config.seed, &device);
     let mut replay = Replay::new(config.run.replay_capacity, state_dim, act_dim);
-    let metric_names: Vec<&str> = env.metrics().iter().map(|(n, _)| *n).collect();
+    let metric_names: Vec<&'static str> = env.metrics().iter().map(|(n, _)| *n).collect();
     let header = format!("kind,episode,start_step,steps,return,{},heading_offset_deg", metric_names.join(","));
     let tests_header = format!("after_step,mean_return,{}", metric_names.join(","));
-    let (sync, mut episodes_csv, mut tests_csv, mut p) = match resumed {
+    let (sync, episodes_csv, tests_csv, mut p) = match resumed {
         None => {
             replay.log_to(&dir.replay_log())?;
             let updates_csv = csv(&dir.updates(), UPDATES_HEADER)?;
             let rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x5a_4d1e);
-            let sync = SyncLearner::new(td3, replay, rng, Box::new(updates_csv), config.clone());
+            let sync = SyncLearner { td3, replay, rng, credit: 0.0, received: 0, log: Box::new(updates_csv), config: config.clone() };
             let progress = Progress {
                 total: config.total_steps(),
                 step: 0,
@@ -168,7 +165,8 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, dir: &RunDir, options: &
             let env_path = checkpoint.join("env.bin");
             env.load_state(&std::fs::read(&env_path).with_context(|| format!("reading {}", env_path.display()))?).with_context(|| from("the environment"))?;
             let updates_csv = csv_resumed(&dir.updates(), Covered::Lines(progress.learner.updates + 1))?;
-            let sync = SyncLearner::resumed(td3, replay, progress.learner.clone(), Box::new(updates_csv), config.clone());
+            let l = &progress.learner;
+            let sync = SyncLearner { td3, replay, rng: l.rng.clone(), credit: l.credit, received: l.received, log: Box::new(updates_csv), config: config.clone() };
             let episodes = csv_resumed(&dir.episodes(), Covered::Bytes(progress.episodes_csv_bytes))?;
             let tests = csv_resumed(&dir.tests(), Covered::Bytes(progress.tests_csv_bytes))?;
             // Candidates saved after the checkpoint are saved again, as they were.
@@ -180,141 +178,24 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, dir: &RunDir, options: &
         Schedule::Sync => Learner::Sync(sync),
         Schedule::Concurrent => Learner::concurrent(sync),
     };
-    let total = options.steps.unwrap_or(p.total);
-    p.total = total;
+    p.total = options.steps.unwrap_or(p.total);
     let bar = match &options.bar {
         Some(bar) => bar.clone(),
-        None if options.progress => ProgressBar::new(total),
+        None if options.progress => ProgressBar::new(p.total),
         None => ProgressBar::hidden(),
     };
-    bar.set_length(total);
+    bar.set_length(p.total);
     start_at(&bar, p.step);
     bar.set_style(ProgressStyle::with_template("{prefix}{elapsed_precise} [{bar:30}] {pos}/{len} steps ({per_sec}, eta {eta}) {msg}").expect("template").progress_chars("=> "));
-    let noise = Normal::new(0.0, config.run.exploration_noise.max(1e-12)).expect("finite σ");
-    let began = Instant::now();
-    let first_step = p.step;
     let intervention_col = metric_names.iter().position(|n| *n == "interventions");
-    // Saves where the run stands into `checkpoints/resume` (between episodes, or where it
-    // stopped); false where the environment cannot be saved.
-    let save_resumable = |p: &Progress, learner: &mut Learner, env: &dyn Environment, episodes: &mut BufWriter<File>, tests: &mut BufWriter<File>| -> Result<bool> {
-        let Some(env_state) = env.save_state()? else { return Ok(false) };
-        let mut logs = Vec::new();
-        for w in [episodes, tests] {
-            w.flush()?;
-            w.get_ref().sync_data()?;
-            logs.push(w.get_ref().metadata()?.len());
-        }
-        write_checkpoint(&dir.resume(), |tmp| {
-            let learner_state = learner.save_training(tmp)?;
-            encoder.save(&tmp.join("encoder.bpk"))?;
-            std::fs::write(tmp.join("env.bin"), &env_state)?;
-            let updates = learner_state.updates;
-            let progress = Progress { learner: learner_state, episodes_csv_bytes: logs[0], tests_csv_bytes: logs[1], wall_s: p.wall_s + began.elapsed().as_secs_f64(), ..p.clone() };
-            std::fs::write(tmp.join("trainer.bin"), postcard::to_allocvec(&progress)?)?;
-            write_meta(tmp, p.step, updates, encoder.hidden(), p.last.as_ref())
-        })
-        .context("saving the resumable checkpoint")?;
-        // Candidates that left the best few go only once a checkpoint no longer lists them.
-        prune_candidates(dir, &candidate_steps(&p.curve, config.run.candidates))?;
-        Ok(true)
-    };
-    let mut run = || -> Result<()> {
-        while p.step < total {
-            let start_step = p.step;
-            let limit = config.run.episode_steps.min((total - p.step) as usize);
-            let mut agent = Explorer { learner: &mut learner, step: &mut p.step, rng: &mut p.rng, noise, act_dim, config, stop: options.stop.as_deref(), stride, turn: 0.0, acts: 0 };
-            let record = run_episode(env, &encoder, EpisodeKind::Train { steps: start_step }, limit, p.episode, start_step, &mut agent)?;
-            write_episode(&mut episodes_csv, &record)?;
-            let step = p.step;
-            if let Some(i) = intervention_col {
-                p.interventions += record.metrics[i];
-            }
-            bar.set_position(step);
-            // The warm-up runs without updates, several times faster than what follows: estimate
-            // the time left from the steps after it.
-            if start_step < config.run.warmup_steps as u64 && step >= config.run.warmup_steps as u64 {
-                bar.reset_eta();
-            }
-            bar.set_message(format!("episode {} return {:.1} interventions {}", p.episode + 1, record.ret, p.interventions));
-            p.episode += 1;
-            if p.episode % config.run.test_every == 0 || step >= total {
-                let round = test_round(config, env, &encoder, &mut learner, p.episode, step, &mut episodes_csv, &metric_names)?;
-                write_row(&mut tests_csv, step, &round)?;
-                p.curve.push(round.clone());
-                if let Some(draw) = options.draw_curve {
-                    draw(&dir.learning_curve(), &p.curve)?;
-                }
-                learner.save(&dir.latest(), &encoder, step, Some(&round))?;
-                let improved = p.best.as_ref().is_none_or(|b| round.mean_return > b.mean_return);
-                if improved {
-                    learner.save(&dir.best(), &encoder, step, Some(&round))?;
-                    p.best = Some(round.clone());
-                }
-                if candidate_steps(&p.curve, config.run.candidates).contains(&step) {
-                    learner.save(&dir.candidate(step), &encoder, step, Some(&round))?;
-                }
-                let line = format!(
-                    "step {step:>7}  test return {:>8.2}{}  {}",
-                    round.mean_return,
-                    if improved { " (best)" } else { "       " },
-                    round.metrics.iter().filter(|(n, _)| !n.starts_with("r_")).map(|(n, v)| format!("{n} {v:.3}")).collect::<Vec<_>>().join("  ")
-                );
-                // Without a terminal (output piped into a log) the bar is hidden: print the line.
-                match (&options.bar, bar.is_hidden()) {
-                    // Several runs' bars (not drawn into a log): the line names its run.
-                    (Some(b), true) => eprintln!("{}{line}", b.prefix()),
-                    (Some(_), false) => {}
-                    (None, true) if options.progress => eprintln!("{line}"),
-                    (None, _) => bar.println(line),
-                }
-                p.last = Some(round);
-            }
-            let every = config.run.checkpoint_every_steps;
-            if every > 0 && step / every > start_step / every {
-                learner.save(&dir.latest(), &encoder, step, p.last.as_ref())?;
-            }
-            if (every > 0 && step / every > start_step / every) || step >= total {
-                save_resumable(&p, &mut learner, &*env, &mut episodes_csv, &mut tests_csv)?;
-            }
-        }
-        Ok(())
-    };
-    let outcome = run();
-    let summary = |p: &Progress, updates: u64, transitions: u64, error: Option<String>| {
-        let wall_s = p.wall_s + began.elapsed().as_secs_f64();
-        let steps_per_s = (p.step - first_step) as f64 / began.elapsed().as_secs_f64();
-        RunSummary { steps: p.step, episodes: p.episode, updates, wall_s, steps_per_s, best: p.best.clone(), last: p.last.clone(), selected: None, transitions, out: out.to_path_buf(), error }
-    };
+    let mut run = Run { config, dir, options, bar, episodes_csv, tests_csv, intervention_col, began: Instant::now(), first_step: p.step };
+    let outcome = rtd3::train_episodes(&mut run, env, &encoder, &mut learner, &mut p);
+    run.bar.finish_and_clear();
     if let Err(e) = outcome {
-        // The robot or the link failed, or a stop was asked for: keep everything, say where.
-        bar.finish_and_clear();
-        // Diverged networks (a non-finite loss, or a non-finite action from the policy) are not
-        // worth keeping: the checkpoints of before are.
-        let diverged = matches!(e.downcast_ref::<crate::LearnerError>(), Some(crate::LearnerError::Diverged { .. } | crate::LearnerError::BadAction(_)));
-        let interrupted = dir.interrupted();
-        let saved = match diverged {
-            true => Err(anyhow::anyhow!("diverged")),
-            false => save_resumable(&p, &mut learner, &*env, &mut episodes_csv, &mut tests_csv).and_then(|resumable| match resumable {
-                true => Ok(format!("everything is saved in {}: go on with `quaid train --resume {}`", dir.resume().display(), out.display())),
-                // An environment that cannot be saved: the networks at least.
-                false => learner.save(&interrupted, &encoder, p.step, None).map(|()| format!("the networks are saved in {}", interrupted.display())),
-            }),
-        };
-        let (updates, transitions) = learner.finish().unwrap_or((0, 0));
-        let summary = summary(&p, updates, transitions, Some(format!("{e:#}")));
-        std::fs::write(dir.summary(), serde_json::to_string_pretty(&summary)?)?;
-        let kept = match (saved, diverged) {
-            (Ok(saved), _) => saved,
-            (Err(_), true) => "the diverged networks were not saved (checkpoints/best, latest and resume are from before)".into(),
-            (Err(s), false) => format!("saving what was learned failed too: {s:#}"),
-        };
-        let stopped = matches!(e.downcast_ref::<crate::LearnerError>(), Some(crate::LearnerError::Stopped));
-        let what = if stopped { "stopped on request" } else { "training stopped" };
-        return Err(e.context(format!("{what} at step {} (episode {}); {kept}", p.step, p.episode)));
+        return Err(run.salvage(e, &p, learner, &encoder, env));
     }
-    bar.finish_and_clear();
     let (updates, transitions) = learner.finish()?;
-    let mut summary = summary(&p, updates, transitions, None);
+    let mut summary = run.summary(&p, updates, transitions, None);
     if config.run.selection_rounds > 0 && !p.curve.is_empty() {
         prune_candidates(dir, &candidate_steps(&p.curve, config.run.candidates))?;
         let rounds = config.run.selection_rounds;
@@ -327,6 +208,161 @@ fn run(config: &TrainConfig, env: &mut dyn Environment, dir: &RunDir, options: &
     }
     std::fs::write(dir.summary(), serde_json::to_string_pretty(&summary)?)?;
     Ok(summary)
+}
+
+/// A run's plumbing around the algorithm ([`rtd3::train_episodes`]): its logs, progress,
+/// checkpoints and summary.
+pub(crate) struct Run<'a> {
+    pub(crate) config: &'a TrainConfig,
+    dir: &'a RunDir,
+    options: &'a TrainOptions,
+    bar: ProgressBar,
+    episodes_csv: BufWriter<File>,
+    tests_csv: BufWriter<File>,
+    intervention_col: Option<usize>,
+    began: Instant,
+    first_step: u64,
+}
+
+impl Run<'_> {
+    /// Set (by a signal handler) to stop at the next step.
+    pub(crate) fn stop(&self) -> Option<&std::sync::atomic::AtomicBool> {
+        self.options.stop.as_deref()
+    }
+
+    /// `episodes.csv`, which test episodes are logged to as well.
+    pub(crate) fn episodes_csv(&mut self) -> &mut BufWriter<File> {
+        &mut self.episodes_csv
+    }
+
+    /// A training episode that began at `start_step` has ended: its row, the progress bar.
+    pub(crate) fn trained(&mut self, p: &mut Progress, start_step: u64, record: &EpisodeRecord) -> Result<()> {
+        write_episode(&mut self.episodes_csv, record)?;
+        if let Some(i) = self.intervention_col {
+            p.interventions += record.metrics[i];
+        }
+        self.bar.set_position(p.step);
+        // The warm-up runs without updates, several times faster than what follows: estimate
+        // the time left from the steps after it.
+        let warmup = self.config.run.warmup_steps as u64;
+        if start_step < warmup && p.step >= warmup {
+            self.bar.reset_eta();
+        }
+        self.bar.set_message(format!("episode {} return {:.1} interventions {}", p.episode + 1, record.ret, p.interventions));
+        Ok(())
+    }
+
+    /// A test round: its row, the curve, the `latest`, `best` and candidate checkpoints, a line.
+    pub(crate) fn tested(&mut self, p: &mut Progress, learner: &mut Learner, encoder: &GruEncoder, round: TestRound) -> Result<()> {
+        let (dir, step) = (self.dir, p.step);
+        write_row(&mut self.tests_csv, step, &round)?;
+        p.curve.push(round.clone());
+        if let Some(draw) = self.options.draw_curve {
+            draw(&dir.learning_curve(), &p.curve)?;
+        }
+        learner.save(&dir.latest(), encoder, step, Some(&round))?;
+        let improved = p.best.as_ref().is_none_or(|b| round.mean_return > b.mean_return);
+        if improved {
+            learner.save(&dir.best(), encoder, step, Some(&round))?;
+            p.best = Some(round.clone());
+        }
+        if candidate_steps(&p.curve, self.config.run.candidates).contains(&step) {
+            learner.save(&dir.candidate(step), encoder, step, Some(&round))?;
+        }
+        let line = format!(
+            "step {step:>7}  test return {:>8.2}{}  {}",
+            round.mean_return,
+            if improved { " (best)" } else { "       " },
+            round.metrics.iter().filter(|(n, _)| !n.starts_with("r_")).map(|(n, v)| format!("{n} {v:.3}")).collect::<Vec<_>>().join("  ")
+        );
+        // Without a terminal (output piped into a log) the bar is hidden: print the line.
+        match (&self.options.bar, self.bar.is_hidden()) {
+            // Several runs' bars (not drawn into a log): the line names its run.
+            (Some(b), true) => eprintln!("{}{line}", b.prefix()),
+            (Some(_), false) => {}
+            (None, true) if self.options.progress => eprintln!("{line}"),
+            (None, _) => self.bar.println(line),
+        }
+        p.last = Some(round);
+        Ok(())
+    }
+
+    /// Every `run.checkpoint_every_steps` (and at the end): `latest`, and the resumable one.
+    pub(crate) fn checkpoint(&mut self, p: &Progress, start_step: u64, learner: &mut Learner, encoder: &GruEncoder, env: &dyn Environment) -> Result<()> {
+        let (every, step) = (self.config.run.checkpoint_every_steps, p.step);
+        let crossed = every > 0 && step / every > start_step / every;
+        if crossed {
+            learner.save(&self.dir.latest(), encoder, step, p.last.as_ref())?;
+        }
+        if crossed || step >= p.total {
+            self.save_resumable(p, learner, encoder, env)?;
+        }
+        Ok(())
+    }
+
+    /// Saves where the run stands into `checkpoints/resume` (between episodes, or where it
+    /// stopped); false where the environment cannot be saved.
+    fn save_resumable(&mut self, p: &Progress, learner: &mut Learner, encoder: &GruEncoder, env: &dyn Environment) -> Result<bool> {
+        let Some(env_state) = env.save_state()? else { return Ok(false) };
+        let mut logs = Vec::new();
+        for w in [&mut self.episodes_csv, &mut self.tests_csv] {
+            w.flush()?;
+            w.get_ref().sync_data()?;
+            logs.push(w.get_ref().metadata()?.len());
+        }
+        let wall_s = p.wall_s + self.began.elapsed().as_secs_f64();
+        write_checkpoint(&self.dir.resume(), |tmp| {
+            let learner_state = learner.save_training(tmp)?;
+            encoder.save(&tmp.join("encoder.bpk"))?;
+            std::fs::write(tmp.join("env.bin"), &env_state)?;
+            let updates = learner_state.updates;
+            let progress = Progress { learner: learner_state, episodes_csv_bytes: logs[0], tests_csv_bytes: logs[1], wall_s, ..p.clone() };
+            std::fs::write(tmp.join("trainer.bin"), postcard::to_allocvec(&progress)?)?;
+            write_meta(tmp, p.step, updates, encoder.hidden(), p.last.as_ref())
+        })
+        .context("saving the resumable checkpoint")?;
+        // Candidates that left the best few go only once a checkpoint no longer lists them.
+        prune_candidates(self.dir, &candidate_steps(&p.curve, self.config.run.candidates))?;
+        Ok(true)
+    }
+
+    fn summary(&self, p: &Progress, updates: u64, transitions: u64, error: Option<String>) -> RunSummary {
+        let elapsed = self.began.elapsed().as_secs_f64();
+        let (wall_s, steps_per_s) = (p.wall_s + elapsed, (p.step - self.first_step) as f64 / elapsed);
+        RunSummary { steps: p.step, episodes: p.episode, updates, wall_s, steps_per_s, best: p.best.clone(), last: p.last.clone(), selected: None, transitions, out: self.dir.path().to_path_buf(), error }
+    }
+
+    /// The robot or the link failed, or a stop was asked for: keeps everything, says where.
+    fn salvage(&mut self, e: anyhow::Error, p: &Progress, mut learner: Learner, encoder: &GruEncoder, env: &dyn Environment) -> anyhow::Error {
+        let (dir, out) = (self.dir, self.dir.path());
+        // Diverged networks (a non-finite loss, or a non-finite action from the policy) are not
+        // worth keeping: the checkpoints of before are.
+        let diverged = matches!(e.downcast_ref::<crate::LearnerError>(), Some(crate::LearnerError::Diverged { .. } | crate::LearnerError::BadAction(_)));
+        let interrupted = dir.interrupted();
+        let saved = match diverged {
+            true => Err(anyhow::anyhow!("diverged")),
+            false => self.save_resumable(p, &mut learner, encoder, env).and_then(|resumable| match resumable {
+                true => Ok(format!("everything is saved in {}: go on with `quaid train --resume {}`", dir.resume().display(), out.display())),
+                // An environment that cannot be saved: the networks at least.
+                false => learner.save(&interrupted, encoder, p.step, None).map(|()| format!("the networks are saved in {}", interrupted.display())),
+            }),
+        };
+        let (updates, transitions) = learner.finish().unwrap_or((0, 0));
+        let summary = self.summary(p, updates, transitions, Some(format!("{e:#}")));
+        let written = serde_json::to_string_pretty(&summary).map_err(anyhow::Error::from).and_then(|s| Ok(std::fs::write(dir.summary(), s)?));
+        let kept = match (saved, diverged) {
+            (Ok(saved), _) => saved,
+            (Err(_), true) => "the diverged networks were not saved (checkpoints/best, latest and resume are from before)".into(),
+            (Err(s), false) => format!("saving what was learned failed too: {s:#}"),
+        };
+        let kept = match written {
+            Ok(()) => kept,
+            Err(w) => format!("{kept}; writing {} failed: {w:#}", dir.summary().display()),
+        };
+        let stopped = matches!(e.downcast_ref::<crate::LearnerError>(), Some(crate::LearnerError::Stopped));
+        let what = if stopped { "stopped on request" } else { "training stopped" };
+        e.context(format!("{what} at step {} (episode {}); {kept}", p.step, p.episode))
+    }
 }
 
 /// Puts `bar` at `step` with its rate and ETA counted from here: a resumed run's steps before

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use quaid_learner::config::{ActionMode, TrainConfig};
 use quaid_learner::env::{EpisodeKind, Environment};
-use quaid_learner::episode::Agent;
+use quaid_learner::rtd3::Agent;
 use quaid_learner::RobotEnv;
 use quaid_models::GruEncoder;
 
