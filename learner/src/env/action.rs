@@ -5,21 +5,10 @@
 use quaid_robot::NUM_SERVOS;
 
 use super::RobotEnv;
-use crate::config::ActionMode;
+use super::layout::STRIDE_ACTIONS;
 
 /// The control period assumed until the robot's clock has shown one (the paper's 20 Hz loop).
 pub(super) const NOMINAL_PERIOD_S: f64 = 0.05;
-
-/// Actions per step: eight servo targets; in gait mode two stride scales more.
-/// Gait mode's two actions after the eight servo residuals: the left and the right stride.
-pub const STRIDE_ACTIONS: [usize; 2] = [NUM_SERVOS, NUM_SERVOS + 1];
-
-pub fn act_dim(mode: ActionMode) -> usize {
-    match mode {
-        ActionMode::Direct => NUM_SERVOS,
-        ActionMode::Gait => NUM_SERVOS + 2,
-    }
-}
 
 impl RobotEnv {
     /// The servo targets for ā at the current gait phase.

@@ -6,7 +6,8 @@
 
 use quaid_robot::{NUM_SERVOS, RobotConfig};
 
-use crate::config::{ActionMode, ObservationConfig};
+use super::layout::{Layout, Reflect};
+use crate::config::ActionMode;
 
 /// `out[i] = scale[i] · in[src[i]] + offset[i]`.
 #[derive(Clone, Debug, PartialEq)]
@@ -44,7 +45,8 @@ pub struct Mirror {
 
 impl Mirror {
     /// The map for `robot`'s calibration and this observation and action layout.
-    pub fn new(robot: &RobotConfig, obs: &ObservationConfig, mode: ActionMode, range: f64) -> Self {
+    pub fn new(robot: &RobotConfig, layout: &Layout, range: f64) -> Self {
+        let mode = layout.mode();
         // Servo i's mirror is the other side's servo of the same leg position (command order fl,
         // fr, rl, rr): its angle q is i's, pitch keeping its sense in the mirror. In normalized
         // units u = (q − neutral − trim) / (direction · half range), an affine map.
@@ -69,40 +71,22 @@ impl Mirror {
             let (m, s, o) = servo_action(i);
             action.push(m, s, o);
         }
-        if mode == ActionMode::Gait {
+        if let Some([left, right]) = layout.stride_actions() {
             // The left and right stride scales swap.
-            let [left, right] = super::STRIDE_ACTIONS;
             action.push(right, 1.0, 0.0);
             action.push(left, 1.0, 0.0);
         }
 
         let mut map = Affine::new(Vec::new(), Vec::new(), Vec::new());
-        let same = |map: &mut Affine, sign: f32| {
-            let i = map.src.len();
-            map.push(i, sign, 0.0);
-        };
-        for (on, sign) in [(obs.time_since_action, 1.0), (obs.distance, 1.0), (obs.current, 1.0), (obs.yaw_error, -1.0), (obs.yaw_change, 1.0), (obs.roll, -1.0)] {
-            if on {
-                same(&mut map, sign);
+        for (_, range, reflect) in layout.parts() {
+            let base = range.start;
+            match reflect {
+                Reflect::Same => map.push(base, 1.0, 0.0),
+                Reflect::Negated => map.push(base, -1.0, 0.0),
+                Reflect::Servos => (0..NUM_SERVOS).map(servo).for_each(|(m, s, o)| map.push(base + m, s, o)),
+                Reflect::Actions => (0..action.src.len()).for_each(|i| map.push(base + action.src[i], action.scale[i], action.offset[i])),
+                Reflect::HalfCycle => range.for_each(|i| map.push(i, -1.0, 0.0)),
             }
-        }
-        if obs.servo_positions {
-            let base = map.src.len();
-            for i in 0..NUM_SERVOS {
-                let (m, s, o) = servo(i);
-                map.push(base + m, s, o);
-            }
-        }
-        if obs.filtered_action {
-            let base = map.src.len();
-            for i in 0..action.src.len() {
-                map.push(base + action.src[i], action.scale[i], action.offset[i]);
-            }
-        }
-        if obs.clock {
-            // Half a cycle on: (sin, cos) of 2π(φ + 0.5).
-            same(&mut map, -1.0);
-            same(&mut map, -1.0);
         }
         Self { obs: map, action }
     }
@@ -124,7 +108,7 @@ mod tests {
         let robot = RobotConfig::builtin();
         let config = TrainConfig::default();
         // Direct mode at full range: the action map is the servo map itself.
-        let m = Mirror::new(&robot, &config.observation, ActionMode::Direct, 1.0);
+        let m = Mirror::new(&robot, &Layout::new(&config.observation, ActionMode::Direct), 1.0);
         for pattern in [GaitPattern::Trot, GaitPattern::Crawl] {
             let gait = Gait::new(GaitParams { pattern, frequency_hz: 1.5, stride_m: Some(0.1), lift_m: Some(0.03), duty: 0.5, height_m: Some(0.0) }, &robot).unwrap();
             for k in 0..20 {
@@ -139,7 +123,7 @@ mod tests {
         }
         // The map is its own inverse, observations and actions, in both modes.
         for mode in [ActionMode::Direct, ActionMode::Gait] {
-            let m = Mirror::new(&robot, &config.observation, mode, 0.7);
+            let m = Mirror::new(&robot, &Layout::new(&config.observation, mode), 0.7);
             let n = m.obs.src.len();
             let x: Vec<f32> = (0..n).map(|i| (i as f32 * 0.37).sin()).collect();
             let back = m.obs.apply(&m.obs.apply(&x));

@@ -18,14 +18,15 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 mod action;
+pub mod layout;
 mod mirror;
 mod observation;
 mod reward;
 
-pub use action::{STRIDE_ACTIONS, act_dim};
+pub use layout::{Layout, STRIDE_ACTIONS};
 pub use mirror::{Affine, Mirror};
 use action::NOMINAL_PERIOD_S;
-use reward::{CM_PER_M, StepMeasures, metric_row};
+use reward::{Motion, StepMeasures, metric_row};
 pub use reward::{ROBOT_METRICS, RewardTerms};
 
 use crate::LearnerError;
@@ -125,6 +126,8 @@ pub struct RobotEnv {
     gait: Option<Gait>,
     heading_reset: HeadingReset,
     timeout: Duration,
+    /// What the observation and the action hold.
+    layout: Layout,
     /// Everything that changes as it runs, saved and loaded whole ([`Environment::save_state`]).
     state: EnvState,
     /// The left-right mirror map.
@@ -208,7 +211,7 @@ impl RobotEnv {
             ActionMode::Direct => None,
             ActionMode::Gait => Some(Gait::new(config.gait.clone(), robot)?),
         };
-        let act_dim = act_dim(config.action.mode);
+        let layout = Layout::new(&config.observation, config.action.mode);
         Ok(Self {
             link,
             obs_cfg: config.observation.clone(),
@@ -224,14 +227,15 @@ impl RobotEnv {
                 outage_at_reset: false,
                 last_dt_s: NOMINAL_PERIOD_S,
                 seq: 0,
-                filtered: vec![0.0; act_dim],
+                filtered: vec![0.0; layout.act_dim()],
                 targets: [0.0; NUM_SERVOS],
                 heading: 0.0,
                 heading_offset: 0.0,
                 last: None,
                 counters: EnvCounters::default(),
             },
-            mirror: Mirror::new(robot, &config.observation, config.action.mode, config.action.range),
+            mirror: Mirror::new(robot, &layout, config.action.range),
+            layout,
             outage_limit: config.link.outage_limit(),
             robot_name: if config.link.robot.is_empty() { "the robot".into() } else { format!("robot `{}`", config.link.robot) },
             stop: None,
@@ -357,11 +361,11 @@ impl RobotEnv {
 
 impl Environment for RobotEnv {
     fn obs_dim(&self) -> usize {
-        self.observation_len()
+        self.layout.obs_dim()
     }
 
     fn act_dim(&self) -> usize {
-        self.state.filtered.len()
+        self.layout.act_dim()
     }
 
     fn heading_offset_rad(&self) -> Option<f64> {
@@ -373,7 +377,7 @@ impl Environment for RobotEnv {
     }
 
     fn stride_actions(&self) -> Option<[usize; 2]> {
-        self.gait.as_ref().map(|_| STRIDE_ACTIONS)
+        self.layout.stride_actions()
     }
 
     fn set_heading(&mut self, heading_rad: f64) -> Result<()> {
@@ -478,7 +482,6 @@ impl RobotEnv {
         self.state.last_dt_s = now.t_us.saturating_sub(prev.t_us) as f64 / 1e6;
         let current = self.current_above_threshold(&inbound.telemetry.current_a);
         let obs = self.observe(self.state.heading, &now, &prev, &inbound.telemetry.positions, current);
-        let w = &self.weights;
         let err = wrap(now.yaw - self.state.heading).abs();
         if !inbound.events.is_empty() {
             // The robot was picked up and put back: nothing of this step's motion is real. A fall
@@ -494,7 +497,7 @@ impl RobotEnv {
                 ..Default::default()
             };
             let fell = measures.falls > 0.0;
-            let terms = RewardTerms { fall: if fell { -w.fall } else { 0.0 }, ..Default::default() };
+            let terms = if fell { RewardTerms::fell(&self.weights) } else { RewardTerms::default() };
             return Ok(Step { obs, reward: terms.total() as f32, terminal: fell, truncated: !fell, metrics: metric_row(&terms, &measures) });
         }
         let (terms, d) = self.terms(self.state.heading, &now, &prev, &inbound.telemetry.current_a);
@@ -507,19 +510,9 @@ impl RobotEnv {
 impl RobotEnv {
     /// The reward terms of a step from `prev` to `now` toward `heading`, and Δd along it (m).
     fn terms(&self, heading: f64, now: &Sample, prev: &Sample, current_a: &[f32; NUM_SERVOS]) -> (RewardTerms, f64) {
-        let w = &self.weights;
-        let err = wrap(now.yaw - heading).abs();
-        let d = along(now, prev, heading);
-        let dyaw = wrap(prev.yaw - heading).abs() - err;
-        let terms = RewardTerms {
-            distance: w.distance * d * CM_PER_M,
-            yaw_change: w.yaw_change * dyaw,
-            yaw: -w.yaw * err,
-            roll: -w.roll * now.roll.abs(),
-            current: -w.current * self.current_penalised(current_a),
-            fall: 0.0,
-        };
-        (terms, d)
+        let d_m = along(now, prev, heading);
+        let motion = Motion { d_m, prev_err: wrap(prev.yaw - heading).abs(), err: wrap(now.yaw - heading).abs(), roll: now.roll, current_a: self.current_penalised(current_a) };
+        (RewardTerms::of(&self.weights, &motion), d_m)
     }
 }
 
@@ -549,6 +542,7 @@ fn pose(p: &MocapPose) -> Result<([f64; 2], f64, f64)> {
 mod tests {
     use quaid_robot::{LinkError, Telemetry};
 
+    use super::layout::Part;
     use super::*;
 
     /// A robot that moves +x by `dx` m per command and reports the given current; frame k of
@@ -613,7 +607,8 @@ mod tests {
         assert!((s.metrics[column("r_distance")] - 1.0).abs() < 1e-4, "{:?}", s.metrics);
         assert!((s.metrics[column("r_current")] + 2.0).abs() < 1e-4, "{:?}", s.metrics);
         assert!((s.reward as f64 - s.metrics[..RewardTerms::NAMES.len()].iter().sum::<f64>()).abs() < 1e-5);
-        assert!((s.obs[1] - 1.0).abs() < 1e-4 && (s.obs[2] - 2.0).abs() < 1e-4, "Δd (cm) and current above threshold: {:?}", s.obs);
+        let (d, i) = (e.layout.find(Part::Distance).unwrap().start, e.layout.find(Part::Current).unwrap().start);
+        assert!((s.obs[d] - 1.0).abs() < 1e-4 && (s.obs[i] - 2.0).abs() < 1e-4, "Δd (cm) and current above threshold: {:?}", s.obs);
         e.step(&[1.0; 8]).unwrap();
         // The poisoned frame (the third command) is refused and counted; the previous pose is used.
         assert_eq!(e.counters().mocap_rejected, 1);
@@ -651,9 +646,10 @@ mod tests {
         assert!(matches!(e.step(&[0.0; 8]).unwrap_err().downcast_ref::<LearnerError>(), Some(LearnerError::BadAction(_))));
         let s = e.step(&[1.0; 10]).unwrap();
         // ā after one step of u = 1 through c = 0.5, then the clock: one 50 ms period at 1.5 Hz.
-        assert_eq!(&s.obs[14..24], &[0.5; 10]);
+        assert_eq!(&s.obs[e.layout.find(Part::FilteredAction).unwrap()], &[0.5; 10]);
         let angle = 2.0 * PI * 1.5 * 0.05;
-        assert!((s.obs[24] - angle.sin() as f32).abs() < 1e-6 && (s.obs[25] - angle.cos() as f32).abs() < 1e-6, "{:?}", &s.obs[24..]);
+        let clock = &s.obs[e.layout.find(Part::Clock).unwrap()];
+        assert!((clock[0] - angle.sin() as f32).abs() < 1e-6 && (clock[1] - angle.cos() as f32).abs() < 1e-6, "{clock:?}");
         // The targets are the gait's at that phase plus the residual, both strides scaled.
         let gait = Gait::new(config.gait.clone(), &RobotConfig::builtin()).unwrap();
         let scale = 1.0 + config.action.stride_modulation * 0.5;

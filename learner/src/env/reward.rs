@@ -4,6 +4,7 @@
 use quaid_robot::NUM_SERVOS;
 
 use super::{Agg, RobotEnv};
+use crate::config::RewardWeights;
 
 /// Centimetres per metre: Δd enters the observation and the reward in cm (README, "Reward").
 pub(super) const CM_PER_M: f64 = 100.0;
@@ -19,7 +20,59 @@ pub struct RewardTerms {
     pub fall: f64,
 }
 
+/// What a step's reward is computed from.
+pub(super) struct Motion {
+    /// Displacement along the heading, m.
+    pub(super) d_m: f64,
+    /// |yaw − heading| before and after the step, rad.
+    pub(super) prev_err: f64,
+    pub(super) err: f64,
+    pub(super) roll: f64,
+    /// What the current term charges ([`RobotEnv::current_penalised`]), A.
+    pub(super) current_a: f64,
+}
+
+/// Progress along the heading: Δd in centimetres.
+fn distance(w: f64, m: &Motion) -> f64 {
+    w * m.d_m * CM_PER_M
+}
+
+/// Turning toward the heading: the decrease of |yaw error|.
+fn yaw_change(w: f64, m: &Motion) -> f64 {
+    w * (m.prev_err - m.err)
+}
+
+/// Facing away from the heading: −|yaw error|.
+fn yaw(w: f64, m: &Motion) -> f64 {
+    -w * m.err
+}
+
+/// Rolling: −|roll|.
+fn roll(w: f64, m: &Motion) -> f64 {
+    -w * m.roll.abs()
+}
+
+/// Drawing current: −(the current charged).
+fn current(w: f64, m: &Motion) -> f64 {
+    -w * m.current_a
+}
+
+/// A fall (ours, not the paper's): a penalty, and the episode ends as a terminal state.
+fn fall(w: f64) -> f64 {
+    -w
+}
+
 impl RewardTerms {
+    /// The terms of a step in which the robot moved by `m`, weighted by `w`.
+    pub(super) fn of(w: &RewardWeights, m: &Motion) -> Self {
+        Self { distance: distance(w.distance, m), yaw_change: yaw_change(w.yaw_change, m), yaw: yaw(w.yaw, m), roll: roll(w.roll, m), current: current(w.current, m), fall: 0.0 }
+    }
+
+    /// The terms of a step that ended in a fall: the fall's only (its motion was not the robot's).
+    pub(super) fn fell(w: &RewardWeights) -> Self {
+        Self { fall: fall(w.fall), ..Default::default() }
+    }
+
     pub const NAMES: [&'static str; 6] = ["r_distance", "r_yaw_change", "r_yaw", "r_roll", "r_current", "r_fall"];
 
     pub fn values(&self) -> [f64; 6] {
