@@ -9,17 +9,28 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use quaid_models::{GruEncoder, Td3};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::record::TestRound;
 
 /// What a checkpoint directory says about itself (`meta.json`).
-#[derive(Serialize)]
-struct CheckpointMeta<'a> {
-    step: u64,
-    updates: u64,
-    encoder_hidden: usize,
-    test: Option<&'a TestRound>,
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct CheckpointMeta {
+    /// Training steps before it was saved.
+    pub step: u64,
+    pub updates: u64,
+    pub encoder_hidden: usize,
+    /// The test round it was saved after (none for one saved between rounds).
+    pub test: Option<TestRound>,
+}
+
+impl CheckpointMeta {
+    /// Reads `dir/meta.json`.
+    pub fn read(dir: &Path) -> Result<Self> {
+        let path = dir.join("meta.json");
+        let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+        serde_json::from_str(&text).with_context(|| format!("{} is not a checkpoint's meta.json", path.display()))
+    }
 }
 
 const CHECKSUMS: &str = "checksums.json";
@@ -39,7 +50,7 @@ pub(crate) fn save_checkpoint(td3: &Td3, encoder: &GruEncoder, dir: &Path, step:
 
 /// `meta.json`: what a checkpoint says about itself.
 pub(crate) fn write_meta(dir: &Path, step: u64, updates: u64, encoder_hidden: usize, round: Option<&TestRound>) -> Result<()> {
-    let meta = CheckpointMeta { step, updates, encoder_hidden, test: round };
+    let meta = CheckpointMeta { step, updates, encoder_hidden, test: round.cloned() };
     Ok(std::fs::write(dir.join("meta.json"), serde_json::to_string_pretty(&meta)?)?)
 }
 

@@ -27,7 +27,7 @@ impl Agent for Policy<'_> {
 }
 
 /// What `quaid eval` measured: every episode, and the mean of each round as a test round has it.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
 pub struct Evaluation {
     pub checkpoint: PathBuf,
     pub heading_offsets_deg: Vec<f64>,
@@ -120,8 +120,7 @@ pub fn select(config: &TrainConfig, env: &mut dyn Environment, run: &RunDir, rou
     let mut candidates = Vec::new();
     for &step in &steps {
         let path = run.candidate(step);
-        let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path.join("meta.json")).with_context(|| format!("reading {}/meta.json", path.display()))?)?;
-        let test: TestRound = serde_json::from_value(meta["test"].clone()).with_context(|| format!("{}/meta.json names no test round", path.display()))?;
+        let test = crate::checkpoint::CheckpointMeta::read(&path)?.test.with_context(|| format!("{}/meta.json names no test round", path.display()))?;
         let mut retest = evaluate(config, env, &path, offsets, rounds)?.mean;
         retest.after_step = step;
         if progress {

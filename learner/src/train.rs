@@ -47,7 +47,8 @@ pub struct TrainOptions {
     pub draw_curve: Option<fn(&Path, &[TestRound]) -> Result<()>>,
 }
 
-#[derive(Clone, Debug, Serialize)]
+/// `summary.json`: how a run ended.
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct RunSummary {
     pub steps: u64,
     pub episodes: usize,
@@ -65,6 +66,15 @@ pub struct RunSummary {
     pub out: PathBuf,
     /// Why the run stopped early (the link or the robot failed), if it did.
     pub error: Option<String>,
+}
+
+impl RunSummary {
+    /// Reads a run's `summary.json`.
+    pub fn read(dir: &RunDir) -> Result<Self> {
+        let path = dir.summary();
+        let text = std::fs::read_to_string(&path).with_context(|| format!("{} has no summary.json: is it a finished run?", dir.path().display()))?;
+        serde_json::from_str(&text).with_context(|| format!("{} is not a run's summary.json", path.display()))
+    }
 }
 
 /// Where a run stands between two episodes: `trainer.bin` of its resumable checkpoint (postcard:

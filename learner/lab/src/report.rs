@@ -27,24 +27,14 @@ pub struct RunFigures {
 impl RunFigures {
     pub fn load(dir: &Path) -> Result<Self> {
         let run = quaid_learner::RunDir::new(dir);
-        let read = |path: PathBuf| std::fs::read_to_string(&path).with_context(|| format!("{} has no {}: is it a finished run?", dir.display(), path.file_name().unwrap_or_default().display()));
-        let summary: serde_json::Value = serde_json::from_str(&read(run.summary())?).with_context(|| format!("{}", run.summary().display()))?;
-        let round = |v: &serde_json::Value, what: &str| -> Result<TestRound> {
-            serde_json::from_value(v.clone()).with_context(|| format!("{}/summary.json has no {what} test round", dir.display()))
-        };
-        let eval = match std::fs::read_to_string(dir.join("eval.json")) {
-            Ok(text) => Some(round(&serde_json::from_str::<serde_json::Value>(&text)?["mean"], "eval")?),
+        let summary = quaid_learner::RunSummary::read(&run)?;
+        let round = |r: Option<TestRound>, what: &str| r.with_context(|| format!("{}/summary.json has no {what} test round", dir.display()));
+        let eval_path = dir.join("eval.json");
+        let eval = match std::fs::read_to_string(&eval_path) {
+            Ok(text) => Some(serde_json::from_str::<quaid_learner::Evaluation>(&text).with_context(|| format!("{} is not `quaid eval --json`'s", eval_path.display()))?.mean),
             Err(_) => None,
         };
-        let episodes = read(run.episodes())?;
-        let mut lines = episodes.lines();
-        let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-        let falls = header.iter().position(|h| *h == "falls");
-        let (mut n, mut sum) = (0.0, 0.0);
-        for line in lines.filter(|l| l.starts_with("train")) {
-            n += 1.0;
-            sum += falls.and_then(|i| line.split(',').nth(i)).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
-        }
+        let (n, sum) = falls_in_training(&run.episodes())?;
         let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
         let group = match name.rsplit_once("-seed") {
             Some((g, seed)) if seed.chars().all(|c| c.is_ascii_digit()) => g.to_string(),
@@ -53,14 +43,31 @@ impl RunFigures {
         Ok(Self {
             dir: dir.to_path_buf(),
             group,
-            steps: summary["steps"].as_u64().unwrap_or(0),
-            steps_per_s: summary["steps_per_s"].as_f64().unwrap_or(f64::NAN),
-            best: round(&summary["best"], "best")?,
-            last: round(&summary["last"], "last")?,
+            steps: summary.steps,
+            steps_per_s: summary.steps_per_s,
+            best: round(summary.best, "best")?,
+            last: round(summary.last, "last")?,
             eval,
             falls_per_episode: if n > 0.0 { sum / n } else { f64::NAN },
         })
     }
+}
+
+/// Training episodes and their falls in a run's `episodes.csv` (its `kind` and `falls` columns).
+fn falls_in_training(path: &Path) -> Result<(f64, f64)> {
+    let mut reader = csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
+    let header = reader.headers()?.clone();
+    let column = |name: &str| header.iter().position(|h| h == name).with_context(|| format!("{} has no {name} column", path.display()));
+    let (kind, falls) = (column("kind")?, column("falls")?);
+    let (mut n, mut sum) = (0.0, 0.0);
+    for record in reader.records() {
+        let record = record.with_context(|| format!("reading {}", path.display()))?;
+        if record.get(kind) == Some("train") {
+            n += 1.0;
+            sum += record.get(falls).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+        }
+    }
+    Ok((n, sum))
 }
 
 fn mean_sd(values: &[f64]) -> String {

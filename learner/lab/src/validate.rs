@@ -30,6 +30,28 @@ pub struct TrajectoryRow {
     pub event: &'static str,
 }
 
+/// Reads a `trajectory.csv` back (by its columns' names; the events are not kept).
+pub fn read_trajectory(path: &Path) -> Result<Vec<TrajectoryRow>> {
+    #[derive(Deserialize)]
+    struct Row {
+        t_s: f64,
+        x_m: f64,
+        y_m: f64,
+        yaw_rad: f64,
+        heading_rad: f64,
+        waypoint: usize,
+    }
+    let mut reader = csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
+    reader
+        .deserialize()
+        .enumerate()
+        .map(|(i, row)| {
+            let r: Row = row.with_context(|| format!("{} row {}", path.display(), i + 1))?;
+            Ok(TrajectoryRow { t_s: r.t_s, x_m: r.x_m, y_m: r.y_m, yaw_rad: r.yaw_rad, heading_rad: r.heading_rad, waypoint: r.waypoint, event: "" })
+        })
+        .collect()
+}
+
 /// What `quaid validate` writes as `validation.json`.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Validation {

@@ -169,28 +169,14 @@ fn say(bars: &MultiProgress, line: String) {
 
 fn finished(dir: &Path, total: u64) -> bool {
     let run = RunDir::new(dir);
-    let Ok(text) = std::fs::read_to_string(run.summary()) else { return false };
-    let Ok(summary) = serde_json::from_str::<serde_json::Value>(&text) else { return false };
-    summary["error"].is_null() && summary["steps"].as_u64() == Some(total) && run.best().join("actor.bpk").is_file()
+    let Ok(summary) = quaid_learner::RunSummary::read(&run) else { return false };
+    summary.error.is_none() && summary.steps == total && run.best().join("actor.bpk").is_file()
 }
 
 /// A saved validation with its trajectory read back, or None (not there, or unreadable: redo it).
 fn load_validation(dir: &Path) -> Option<Validation> {
     let mut v: Validation = serde_json::from_str(&std::fs::read_to_string(dir.join("validation.json")).ok()?).ok()?;
-    let csv = std::fs::read_to_string(dir.join("trajectory.csv")).ok()?;
-    for line in csv.lines().skip(1) {
-        let f: Vec<&str> = line.split(',').collect();
-        let num = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok());
-        v.trajectory.push(crate::validate::TrajectoryRow {
-            t_s: num(0)?,
-            x_m: num(1)?,
-            y_m: num(2)?,
-            yaw_rad: num(3)?,
-            heading_rad: num(4)?,
-            waypoint: num(5)? as usize,
-            event: "",
-        });
-    }
+    v.trajectory = crate::validate::read_trajectory(&dir.join("trajectory.csv")).ok()?;
     Some(v)
 }
 
