@@ -274,7 +274,7 @@ impl Device {
 #[cfg(test)]
 mod tests {
     //! The stream rules' own tests are the core's (robot/core/src/streams.rs); the protocol over
-    //! a broker is tested in tests/tests/mqtt.rs. Here: how the twin hands messages to the core.
+    //! a broker is tested in tests/tests/mqtt_*.rs. Here: how the twin hands messages to the core.
     use super::*;
 
     #[test]

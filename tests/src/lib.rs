@@ -1,9 +1,10 @@
 //! Shared helpers for the cross-crate tests in `tests/tests/`.
 
 pub mod broker;
+pub mod train;
 
 use quaid_robot::mqtt::{LinkConfig, LinkKind, MqttLink};
-use quaid_robot::{Link, ServoCommand};
+use quaid_robot::{Link, QUAID_ROBOT_CONFIG, RobotConfig, ServoCommand};
 use quaid_sim::{StepOutput, Twin, TwinConfig};
 
 /// The link `link` picks, the twin built from `twin` when in-process (what the binary's
@@ -35,6 +36,25 @@ pub fn mean_std(xs: &[f64]) -> (f64, f64) {
     (mean, var.sqrt())
 }
 
+/// The 1.17 kg robot first shipped (robot/quaid.toml): the tests that edit a robot's URDF or
+/// configuration as text edit this one.
+pub fn quaid() -> RobotConfig {
+    RobotConfig::from_toml_str(QUAID_ROBOT_CONFIG, "<quaid>").unwrap()
+}
+
+/// A config with the body clamped in the air and one physics step per control period, so that
+/// the servo's motion is sampled every 5 ms; no link latency, so a command acts at once.
+pub const BENCH: &str = "
+[physics]
+physics_hz = 200.0
+control_period_s = 0.005
+[servo_link]
+latency_s = 0.0
+jitter_s = 0.0
+[platform]
+body_fixed_at_m = 0.5
+";
+
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
@@ -45,6 +65,14 @@ use quaid_robot::wire::WireMessage;
 use quaid_robot::{LinkError, Status, Telemetry};
 use quaid_sim::device::{self, Clock, DeviceReport};
 use quaid_sim::scripted::Script;
+
+/// How long the MQTT tests wait for an answer that should come.
+pub const WAIT: Duration = Duration::from_secs(5);
+
+/// Trainer-side clock for commands: microseconds since `epoch`.
+pub fn command(seq: u64, epoch: Instant, targets: [f32; 8]) -> ServoCommand {
+    ServoCommand { seq, t_us: epoch.elapsed().as_micros() as u64, targets }
+}
 
 /// `quaid twin` in a thread of this process.
 pub struct DeviceThread {

@@ -199,8 +199,9 @@ impl SteeringWalker {
         ensure!(config.action.stride_modulation > 0.0, "the steering walker needs action.stride_modulation > 0");
         ensure!(o.yaw_error, "the steering walker needs observation.yaw_error on");
         let yaw_error_index = [o.time_since_action, o.distance, o.current].iter().filter(|&&on| on).count();
-        // Tuned on the twin (tests/tests/train.rs): a saturated turn of ±0.7 in place beats a
-        // wider one (±1: it falls; ±1.5 or turning while striding forward: it circles a waypoint).
+        // Tuned on the twin (tests/tests/train_policies.rs): a saturated turn of ±0.7 in place
+        // beats a wider one (±1: it falls; ±1.5 or turning while striding forward: it circles a
+        // waypoint).
         Ok(Self { yaw_error_index, actions: quaid_robot::NUM_SERVOS + 2, stride_modulation: config.action.stride_modulation as f32, gain: 3.0, max_turn: 0.7, forward_min: 0.0 })
     }
 }

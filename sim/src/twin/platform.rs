@@ -1,0 +1,85 @@
+//! The person at the platform: puts the robot back when it has left the platform, fallen, or
+//! is stuck (tilted, sunk or with a joint forced outside its travel), and records each time.
+
+use quaid_robot::{Intervention, InterventionKind};
+use rand::Rng;
+
+use super::{Truth, Twin};
+use crate::world::Placement;
+use crate::{ResetPlacement, ResetYaw};
+
+impl Twin {
+    /// The person at the platform: puts the robot back when it has left the platform or fallen.
+    pub(super) fn supervise(&mut self) -> Vec<Intervention> {
+        let truth = self.truth();
+        let [x, y, _] = truth.position_m;
+        let platform = &self.config.platform;
+        let period = self.control_period_s();
+        let kind = if !platform.contains(x, y) {
+            Some(InterventionKind::LeftPlatform)
+        } else {
+            if truth.tilt_rad > platform.fall_tilt_deg.to_radians() {
+                self.state.fallen_for_s += period;
+            } else {
+                self.state.fallen_for_s = 0.0;
+            }
+            if platform.stuck_enabled && self.trapped(&truth) {
+                self.state.stuck_for_s += period;
+            } else {
+                self.state.stuck_for_s = 0.0;
+            }
+            if self.state.fallen_for_s >= f64::from(platform.fall_duration_s) {
+                Some(InterventionKind::Fell)
+            } else {
+                (platform.stuck_enabled && self.state.stuck_for_s >= f64::from(platform.stuck_duration_s)).then_some(InterventionKind::Stuck)
+            }
+        };
+        let Some(kind) = kind else { return Vec::new() };
+        let (hx, hy) = (platform.size_x_m / 2.0 - platform.reset_margin_m, platform.size_y_m / 2.0 - platform.reset_margin_m);
+        let [px, py] = match platform.reset {
+            ResetPlacement::Center => [0.0, 0.0],
+            ResetPlacement::Inside => [x.clamp(-hx, hx), y.clamp(-hy, hy)],
+        };
+        let yaw = match platform.reset_yaw {
+            ResetYaw::Keep => truth.yaw_rad,
+            ResetYaw::FaceCenter => (-py).atan2(-px),
+            ResetYaw::Random => self.state.streams.platform.random_range(-std::f32::consts::PI..std::f32::consts::PI),
+        };
+        let placement = Placement {
+            x_m: px,
+            y_m: py,
+            yaw_rad: yaw,
+            joints_rad: std::array::from_fn(|i| self.stand_rad[i] + self.trim_error_rad[i]),
+        };
+        match self.model.build(&self.config.physics, &self.build, &placement) {
+            Ok(world) => self.world = world,
+            // The same model and parameters built at start-up; failing now is a bug, not input.
+            Err(e) => panic!("rebuilding the twin after an intervention failed: {e}"),
+        }
+        for (servo, q) in self.state.servos.iter_mut().zip(self.stand_rad) {
+            servo.rest_at(q);
+        }
+        self.state.fallen_for_s = 0.0;
+        self.state.stuck_for_s = 0.0;
+        let event = Intervention {
+            seq: self.state.interventions.len() as u64 + 1,
+            t_us: (self.state.time_s * 1e6).round() as u64,
+            kind,
+            position_m: [x, y],
+            placed_at_m: [px, py],
+        };
+        self.state.interventions.push(event.clone());
+        vec![event]
+    }
+
+    /// Tilted, sunk or with a joint forced far outside its calibrated travel (not yet fallen).
+    fn trapped(&self, truth: &Truth) -> bool {
+        let p = &self.config.platform;
+        let excess = self.model.config.joints.iter().zip(truth.joints_rad).zip(self.trim_error_rad).any(|((calib, q), trim)| {
+            let (lo, hi) = calib.angle_range();
+            let q = q - trim;
+            q < lo - p.stuck_joint_excess_rad || q > hi + p.stuck_joint_excess_rad
+        });
+        truth.tilt_rad > p.stuck_tilt_deg.to_radians() || truth.position_m[2] < p.stuck_height_frac * self.nominal_height_m || excess
+    }
+}
