@@ -32,6 +32,11 @@ def evaluate(checkpoint: Path, out: Path) -> dict:
 def main() -> None:
     experiment, prefix, report = Path(sys.argv[1]), sys.argv[2], sys.argv[3]
     results = Path("learner/results")
+    # What an earlier experiment shipped under these names goes first (its runs may have been
+    # other strategies or seeds: nothing stale stays beside the new report).
+    for old in [results / report, results / prefix]:
+        if old.exists():
+            shutil.rmtree(old)
     (results / report).mkdir(parents=True, exist_ok=True)
     for f in ["summary.md", "results.csv", "learning_curves.png"] + sorted(p.name for p in experiment.glob("trajectories-*.png")):
         shutil.copy(experiment / f, results / report / f)
@@ -40,8 +45,15 @@ def main() -> None:
     for strategy_dir in sorted((experiment / "runs").iterdir()):
         strategy = strategy_dir.name
         best = None
+        finished = []
         for run in sorted(strategy_dir.glob("seed*")):
-            summary = json.loads((run / "summary.json").read_text())
+            # A run still training (or stopped before its end) is left out, as the report leaves it.
+            summary_path = run / "summary.json"
+            summary = json.loads(summary_path.read_text()) if summary_path.exists() else None
+            if summary is None or summary.get("error") or not (run / "checkpoints/selected").exists():
+                print(f"{prefix}-{strategy}-{run.name}: not finished, left out", flush=True)
+                continue
+            finished.append(run)
             stem = runs_out / f"{prefix}-{strategy}-{run.name}"
             shutil.copy(run / "tests.csv", f"{stem}-tests.csv")
             shutil.copy(run / "learning_curve.svg", f"{stem}-learning_curve.svg")
@@ -60,7 +72,7 @@ def main() -> None:
         for f in ["actor.bpk", "encoder.bpk", "meta.json"]:
             shutil.copy(run / "checkpoints/best" / f, policy / f)
         shutil.copy(run / "config.toml", policy / "config.toml")
-        seeds = sorted(r.name.removeprefix("seed") for r in strategy_dir.glob("seed*"))
+        seeds = sorted(r.name.removeprefix("seed") for r in finished)
         name = f"{prefix}-{strategy}-{run.name}"
         (policy / "FROM").write_text(
             f"The best checkpoint (by mean test return, {summary['best']['mean_return']:.2f}, after step {summary['best']['after_step']}) "

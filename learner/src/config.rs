@@ -45,12 +45,11 @@ pub struct RunConfig {
     pub episode_steps: usize,
     pub warmup_steps: usize,
     pub exploration_noise: f64,
-    /// Gait mode: a steering offset N(0, σ = this), drawn every `turn_noise_hold_steps` steps,
+    /// Gait mode: a steering offset N(0, σ = this), drawn every 40 steps (`rtd3::TURN_NOISE_HOLD_STEPS`),
     /// added to the left stride action and taken from the right one, so that exploration turns
     /// the robot for seconds at a time (white noise per step averages out). 0: off. Not in the
     /// paper.
     pub turn_noise: f64,
-    pub turn_noise_hold_steps: usize,
     pub schedule: Schedule,
     pub updates_per_step: f64,
     pub replay_capacity: usize,
@@ -183,9 +182,8 @@ pub struct ObservationConfig {
     /// The previous filtered action ā (what the servos are being driven to): not in the paper.
     pub filtered_action: bool,
     /// The gait clock (sin, cos of 2π·phase): not in the paper; in gait mode the gait's phase,
-    /// in direct mode a free-running clock at `clock_hz`.
+    /// in direct mode a free-running clock at the gait's frequency (`[gait] frequency_hz`).
     pub clock: bool,
-    pub clock_hz: f64,
     pub current_threshold_a: f64,
 }
 
@@ -212,8 +210,6 @@ pub struct ActionConfig {
     /// gait ([gait]) plus a bounded residual, its stride modulated per side by the policy.
     pub mode: ActionMode,
     pub filter: f64,
-    /// Direct mode: targets = range × ā, normalized around the standing pose (1 = full travel).
-    pub range: f64,
     /// Gait mode: the residual's bound, normalized servo units.
     pub residual: f64,
     /// Gait mode: stride scale of each side = 1 + stride_modulation × ā (left, right).
@@ -279,7 +275,6 @@ impl TrainConfig {
         ensure!(r.exploration_noise.is_finite() && r.exploration_noise >= 0.0, "run.exploration_noise must be ≥ 0, got {}", r.exploration_noise);
         ensure!(r.turn_noise.is_finite() && r.turn_noise >= 0.0, "run.turn_noise must be ≥ 0, got {}", r.turn_noise);
         ensure!(r.turn_noise == 0.0 || self.action.mode == ActionMode::Gait, "run.turn_noise = {} steers through the stride actions of action.mode = \"gait\" (this configuration's mode is direct: set run.turn_noise = 0)", r.turn_noise);
-        ensure!(r.turn_noise_hold_steps > 0, "run.turn_noise_hold_steps must be at least 1");
         ensure!(r.updates_per_step.is_finite() && r.updates_per_step >= 0.0, "run.updates_per_step must be ≥ 0, got {}", r.updates_per_step);
         ensure!(r.replay_capacity >= self.td3.batch_size, "run.replay_capacity ({}) must hold at least one batch (td3.batch_size = {})", r.replay_capacity, self.td3.batch_size);
         ensure!(r.test_every > 0, "run.test_every must be at least 1");
@@ -289,7 +284,6 @@ impl TrainConfig {
         self.heading.validate()?;
         ensure!(self.observation.current_threshold_a.is_finite() && self.observation.current_threshold_a >= 0.0, "observation.current_threshold_a must be ≥ 0 A, got {}", self.observation.current_threshold_a);
         let o = &self.observation;
-        ensure!(o.clock_hz.is_finite() && o.clock_hz > 0.0 && o.clock_hz <= 10.0, "observation.clock_hz must be in (0, 10] Hz, got {}", o.clock_hz);
         if ![o.time_since_action, o.distance, o.current, o.yaw_error, o.yaw_change, o.roll, o.servo_positions, o.filtered_action, o.clock].contains(&true) {
             bail!("[observation] switches every part off: the policy would be blind");
         }
@@ -299,7 +293,6 @@ impl TrainConfig {
         }
         ensure!(w.current_per_servo_a.is_finite() && w.current_per_servo_a >= 0.0, "reward.current_per_servo_a must be ≥ 0 A, got {}", w.current_per_servo_a);
         let a = &self.action;
-        ensure!(a.range.is_finite() && a.range > 0.0 && a.range <= 1.0, "action.range must be in (0, 1], got {}", a.range);
         ensure!(a.residual.is_finite() && (0.0..=2.0).contains(&a.residual), "action.residual must be in [0, 2], got {}", a.residual);
         ensure!(a.stride_modulation.is_finite() && (0.0..=2.0).contains(&a.stride_modulation), "action.stride_modulation must be in [0, 2], got {}", a.stride_modulation);
         self.gait.validate("gait")?;

@@ -17,30 +17,9 @@ use rand::SeedableRng;
 use crate::checkpoint::save_checkpoint;
 use crate::config::TrainConfig;
 use crate::record::TestRound;
-use crate::replay::{LogMark, Replay};
+use crate::learning::{Learner, LearnerState};
+use crate::replay::Replay;
 use crate::rtd3::SyncLearner;
-
-/// Where a learner stands beside its networks, for resuming ([`SyncLearner::save_training`]).
-#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
-pub(crate) struct LearnerState {
-    pub(crate) rng: ChaCha8Rng,
-    pub(crate) credit: f64,
-    pub(crate) received: u64,
-    /// Updates made: also the rows of `updates.csv` the checkpoint covers.
-    pub(crate) updates: u64,
-    pub(crate) replay: Option<LogMark>,
-}
-
-impl SyncLearner {
-    /// Writes the networks, optimizers and update count into `dir`, syncs the replay log and
-    /// `updates.csv`; returns the rest of where the learner stands.
-    fn save_training(&mut self, dir: &Path) -> Result<LearnerState> {
-        self.log.flush()?;
-        self.td3.save_training(dir)?;
-        let replay = self.replay.sync_log()?;
-        Ok(LearnerState { rng: self.rng.clone(), credit: self.credit, received: self.received, updates: self.td3.updates(), replay })
-    }
-}
 
 enum ToLearner {
     /// `step`: a collected step (counts toward the warm-up and `updates_per_step`); else an
@@ -186,62 +165,43 @@ impl PolicySnapshots {
     }
 }
 
-pub(crate) enum Learner {
-    Sync(SyncLearner),
-    Concurrent { service: LearnerService, sender: TransitionSender, policy: PolicySnapshots },
+/// The learner service as the training loop's learner (`run.schedule = "concurrent"`).
+pub(crate) struct Concurrent {
+    service: LearnerService,
+    sender: TransitionSender,
+    policy: PolicySnapshots,
 }
 
-impl Learner {
-    pub(crate) fn concurrent(learner: SyncLearner) -> Self {
+impl Concurrent {
+    pub(crate) fn new(learner: SyncLearner) -> Self {
         let service = LearnerService::from_learner(learner);
-        Learner::Concurrent { sender: service.sender(), policy: service.snapshots(), service }
+        Self { sender: service.sender(), policy: service.snapshots(), service }
+    }
+}
+
+impl Learner for Concurrent {
+    fn act(&mut self, state: &[f32]) -> Vec<f32> {
+        self.policy.act(state)
     }
 
-    pub(crate) fn act(&mut self, state: &[f32]) -> Vec<f32> {
-        match self {
-            Learner::Sync(l) => l.td3.act(state),
-            Learner::Concurrent { policy, .. } => policy.act(state),
-        }
+    fn observe(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool, _step: u64) -> Result<()> {
+        self.sender.send(s, a, r, s2, done).map_err(|_| self.service.join_error())
     }
 
-    pub(crate) fn observe(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool, step: u64) -> Result<()> {
-        match self {
-            Learner::Sync(l) => l.observe(s, a, r, s2, done, step),
-            Learner::Concurrent { service, sender, .. } => sender.send(s, a, r, s2, done).map_err(|_| service.join_error()),
-        }
+    fn store(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool) -> Result<()> {
+        self.sender.send_extra(s, a, r, s2, done).map_err(|_| self.service.join_error())
     }
 
-    pub(crate) fn store(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool) -> Result<()> {
-        match self {
-            Learner::Sync(l) => {
-                l.store(s, a, r, s2, done);
-                Ok(())
-            }
-            Learner::Concurrent { service, sender, .. } => sender.send_extra(s, a, r, s2, done).map_err(|_| service.join_error()),
-        }
+    fn save(&mut self, dir: &Path, encoder: &GruEncoder, step: u64, round: Option<&TestRound>) -> Result<()> {
+        self.service.save(dir, encoder, step, round)
     }
 
-    pub(crate) fn save(&mut self, dir: &Path, encoder: &GruEncoder, step: u64, round: Option<&TestRound>) -> Result<()> {
-        match self {
-            Learner::Sync(l) => save_checkpoint(&l.td3, encoder, dir, step, round, None),
-            Learner::Concurrent { service, .. } => service.save(dir, encoder, step, round),
-        }
+    fn save_training(&mut self, dir: &Path) -> Result<LearnerState> {
+        self.service.save_training(dir)
     }
 
-    /// Writes what a resumed run needs of the learner into `dir` (a checkpoint being made).
-    pub(crate) fn save_training(&mut self, dir: &Path) -> Result<LearnerState> {
-        match self {
-            Learner::Sync(l) => l.save_training(dir),
-            Learner::Concurrent { service, .. } => service.save_training(dir),
-        }
-    }
-
-    /// Stops the learner; returns (updates made, transitions in the replay buffer).
-    pub(crate) fn finish(self) -> Result<(u64, u64)> {
-        match self {
-            Learner::Sync(l) => finish_thread(l),
-            Learner::Concurrent { service, .. } => service.finish_counts(),
-        }
+    fn finish(self: Box<Self>) -> Result<(u64, u64)> {
+        self.service.finish_counts()
     }
 }
 
@@ -252,7 +212,7 @@ fn learner_thread(mut l: SyncLearner, rx: Receiver<ToLearner>, board: Board) -> 
     // Handles one message; false: stop.
     let handle = |msg: ToLearner, l: &mut SyncLearner| -> bool {
         match msg {
-            ToLearner::Transition { s, a, r, s2, done, step: false } => l.store(&s, &a, r, &s2, done),
+            ToLearner::Transition { s, a, r, s2, done, step: false } => l.replay.push(&s, &a, r, &s2, done),
             ToLearner::Transition { s, a, r, s2, done, step: true } => {
                 l.replay.push(&s, &a, r, &s2, done);
                 l.received += 1;
@@ -302,9 +262,8 @@ fn learner_thread(mut l: SyncLearner, rx: Receiver<ToLearner>, board: Board) -> 
     }
 }
 
-fn finish_thread(mut l: SyncLearner) -> Result<(u64, u64)> {
-    l.log.flush()?;
-    Ok((l.td3.updates(), l.replay.len() as u64))
+fn finish_thread(l: SyncLearner) -> Result<(u64, u64)> {
+    Box::new(l).finish()
 }
 
 /// The learner thread writes network files only; the real encoder is saved by the control thread.

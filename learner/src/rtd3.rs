@@ -29,14 +29,19 @@ use rand_distr::{Distribution, Normal};
 
 use crate::config::TrainConfig;
 use crate::env::{Agg, EpisodeKind, Environment};
-use crate::learner::Learner;
+use crate::checkpoint::save_checkpoint;
+use crate::learning::{Learner, LearnerState};
 use crate::logs::write_episode;
 use crate::record::{EpisodeRecord, TestRound, mean_round};
 use crate::replay::Replay;
-use crate::train::{Progress, Run};
+use crate::run::{Progress, Run};
+
+/// `run.turn_noise` holds each steering offset this many steps (2 s at 20 Hz: long enough to
+/// turn the robot, where white noise per step averages out).
+pub const TURN_NOISE_HOLD_STEPS: usize = 40;
 
 /// Trains until `p.total` steps: the loop of a run, fresh or resumed (`p` says where it stands).
-pub(crate) fn train_episodes(run: &mut Run, env: &mut dyn Environment, encoder: &GruEncoder, learner: &mut Learner, p: &mut Progress) -> Result<()> {
+pub(crate) fn train_episodes(run: &mut Run, env: &mut dyn Environment, encoder: &GruEncoder, learner: &mut dyn Learner, p: &mut Progress) -> Result<()> {
     let config = run.config;
     while p.step < p.total {
         let start_step = p.step;
@@ -85,7 +90,7 @@ pub(crate) fn run_episode(
     let mut h = encoder.step(&obs, &encoder.reset());
     let mut state = [obs.as_slice(), &h].concat();
     // Mirror images (`run.mirror`) of what the learner is shown, the encoder run over them.
-    let mirror = if agent.mirrors() { Some(env.mirror().ok_or_else(|| anyhow::anyhow!("run.mirror: this environment has no mirror map"))?.clone()) } else { None };
+    let mirror = if agent.mirrors() { Some(env.layout().and_then(|l| l.mirror()).ok_or_else(|| anyhow::anyhow!("run.mirror: this environment has no mirror map"))?.clone()) } else { None };
     let mut mirrored = mirror.as_ref().map(|m| {
         let o = m.obs.apply(&obs);
         let h = encoder.step(&o, &encoder.reset());
@@ -136,7 +141,7 @@ pub(crate) fn run_episode(
 
 /// Training's actor: random actions during the warm-up, then the policy plus Gaussian noise.
 pub(crate) struct Explorer<'a> {
-    learner: &'a mut Learner,
+    learner: &'a mut dyn Learner,
     step: &'a mut u64,
     rng: &'a mut ChaCha8Rng,
     noise: Normal<f64>,
@@ -151,10 +156,10 @@ pub(crate) struct Explorer<'a> {
 }
 
 impl<'a> Explorer<'a> {
-    fn new(learner: &'a mut Learner, p: &'a mut Progress, config: &'a TrainConfig, env: &dyn Environment, stop: Option<&'a std::sync::atomic::AtomicBool>) -> Self {
+    fn new(learner: &'a mut dyn Learner, p: &'a mut Progress, config: &'a TrainConfig, env: &dyn Environment, stop: Option<&'a std::sync::atomic::AtomicBool>) -> Self {
         let noise = Normal::new(0.0, config.run.exploration_noise.max(1e-12)).expect("finite σ");
         let (step, rng) = (&mut p.step, &mut p.rng);
-        Self { learner, step, rng, noise, act_dim: env.act_dim(), config, stop, stride: env.stride_actions(), turn: 0.0, acts: 0 }
+        Self { learner, step, rng, noise, act_dim: env.act_dim(), config, stop, stride: env.layout().and_then(|l| l.stride_actions()), turn: 0.0, acts: 0 }
     }
 }
 
@@ -169,7 +174,7 @@ impl Agent for Explorer<'_> {
         if let Some([left, right]) = self.stride
             && run.turn_noise > 0.0
         {
-            if self.acts.is_multiple_of(run.turn_noise_hold_steps) {
+            if self.acts.is_multiple_of(TURN_NOISE_HOLD_STEPS) {
                 let z: f64 = self.rng.sample(rand_distr::StandardNormal);
                 self.turn = (run.turn_noise * z) as f32;
             }
@@ -202,7 +207,7 @@ impl Agent for Explorer<'_> {
 }
 
 /// Test episodes' actor: the deterministic policy, nothing learned.
-struct Tester<'a>(&'a mut Learner);
+struct Tester<'a>(&'a mut dyn Learner);
 
 impl Agent for Tester<'_> {
     fn act(&mut self, state: &[f32]) -> Vec<f32> {
@@ -214,7 +219,7 @@ impl Agent for Tester<'_> {
 }
 
 /// A round of test episodes after `step`, one per `run.test_heading_offsets_deg`, each logged.
-pub(crate) fn test_round(config: &TrainConfig, env: &mut dyn Environment, encoder: &GruEncoder, learner: &mut Learner, episode: usize, step: u64, log: &mut BufWriter<File>) -> Result<TestRound> {
+pub(crate) fn test_round(config: &TrainConfig, env: &mut dyn Environment, encoder: &GruEncoder, learner: &mut dyn Learner, episode: usize, step: u64, log: &mut BufWriter<File>) -> Result<TestRound> {
     let names: Vec<&str> = env.metrics().iter().map(|(n, _)| *n).collect();
     let mut records = Vec::new();
     for &offset in &config.run.test_heading_offsets_deg {
@@ -241,9 +246,13 @@ pub(crate) struct SyncLearner {
     pub(crate) config: TrainConfig,
 }
 
-impl SyncLearner {
+impl Learner for SyncLearner {
+    fn act(&mut self, state: &[f32]) -> Vec<f32> {
+        self.td3.act(state)
+    }
+
     /// Stores a transition and runs the updates it has earned.
-    pub(crate) fn observe(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool, step: u64) -> Result<()> {
+    fn observe(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool, step: u64) -> Result<()> {
         self.replay.push(s, a, r, s2, done);
         self.received += 1;
         if step < self.config.run.warmup_steps as u64 || self.replay.len() < self.config.td3.batch_size {
@@ -256,11 +265,31 @@ impl SyncLearner {
         Ok(())
     }
 
-    /// Stores a transition that is no step of its own (a mirror image): no updates for it.
-    pub(crate) fn store(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool) {
+    fn store(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool) -> Result<()> {
         self.replay.push(s, a, r, s2, done);
+        Ok(())
     }
 
+    fn save(&mut self, dir: &std::path::Path, encoder: &GruEncoder, step: u64, round: Option<&TestRound>) -> Result<()> {
+        save_checkpoint(&self.td3, encoder, dir, step, round, None)
+    }
+
+    /// Writes the networks, optimizers and update count into `dir`, syncs the replay log and
+    /// `updates.csv`; returns the rest of where the learner stands.
+    fn save_training(&mut self, dir: &std::path::Path) -> Result<LearnerState> {
+        self.log.flush()?;
+        self.td3.save_training(dir)?;
+        let replay = self.replay.sync_log()?;
+        Ok(LearnerState { rng: self.rng.clone(), credit: self.credit, received: self.received, updates: self.td3.updates(), replay })
+    }
+
+    fn finish(mut self: Box<Self>) -> Result<(u64, u64)> {
+        self.log.flush()?;
+        Ok((self.td3.updates(), self.replay.len() as u64))
+    }
+}
+
+impl SyncLearner {
     /// One TD3 update on a fresh minibatch, logged; spends one unit of credit.
     pub(crate) fn update(&mut self, step: u64) -> Result<quaid_models::UpdateStats> {
         self.credit -= 1.0;

@@ -43,7 +43,9 @@ pub struct Td3Config {
     pub noise_clip: f64,
     /// The actor and the targets are updated once every `policy_delay` critic updates.
     pub policy_delay: usize,
-    /// Adam's ε (PyTorch's default 1e-8; burn's is 1e-5).
+    /// Adam's ε (PyTorch's default 1e-8; burn's is 1e-5). Not a configuration key: fixed at
+    /// 1e-8 for training, other values for tests.
+    #[serde(skip, default = "adam_epsilon")]
     pub adam_epsilon: f32,
     /// "fused": the hand-fused update (`crate::fused`); "burn": burn's autodiff and optimizer on
     /// one core (the reference; the fused one computes the same within 1e-5).
@@ -53,6 +55,10 @@ pub struct Td3Config {
     /// give the same numbers; 2 uses the second core).
     #[serde(default = "two")]
     pub threads: usize,
+}
+
+fn adam_epsilon() -> f32 {
+    1e-8
 }
 
 fn two() -> usize {

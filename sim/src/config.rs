@@ -103,41 +103,18 @@ pub struct RangeConfig {
     pub mount_m: [f32; 3],
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ResetPlacement {
-    /// Carry the robot back to the middle of the platform.
-    Center,
-    /// Put it back a margin inside the edge it crossed.
-    Inside,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ResetYaw {
-    Keep,
-    FaceCenter,
-    /// Put down in any direction (uniform in ±180°, from the twin's seed).
-    Random,
-}
-
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlatformConfig {
     pub size_x_m: f32,
     pub size_y_m: f32,
-    pub wall_height_m: f32,
     pub start_m: [f32; 2],
     pub start_yaw_rad: f32,
-    pub reset: ResetPlacement,
-    pub reset_yaw: ResetYaw,
-    pub reset_margin_m: f32,
     pub fall_tilt_deg: f32,
     pub fall_duration_s: f32,
     /// A trapped robot (not fallen) is set back on its feet too: tilted beyond `stuck_tilt_deg`,
     /// or its body below `stuck_height_frac` of the standing height, or a joint more than
     /// `stuck_joint_excess_rad` outside its calibrated travel, for `stuck_duration_s`.
-    pub stuck_enabled: bool,
     pub stuck_tilt_deg: f32,
     pub stuck_height_frac: f32,
     pub stuck_joint_excess_rad: f32,
@@ -182,7 +159,6 @@ pub struct GaitConfig {
     pub height_m: Option<f64>,
     /// Stride difference between the sides: left × (1 − turn), right × (1 + turn); > 0 turns left.
     pub turn: f64,
-    pub ramp_s: f32,
 }
 
 impl GaitConfig {

@@ -26,7 +26,7 @@ mod world;
 
 pub use config::{
     DEFAULT_TWIN_CONFIG, DeviceConfig, DomainRandConfig, GaitConfig, ImuConfig, MocapConfig, PhysicsConfig, PlatformConfig,
-    NetworkConfig, RangeConfig, ResetPlacement, ResetYaw, RobotSection, SafeMode, ServoLinkConfig, TwinConfig,
+    NetworkConfig, RangeConfig, RobotSection, SafeMode, ServoLinkConfig, TwinConfig,
 };
 pub use error::SimError;
 pub use quaid_robot::{Intervention, InterventionKind};

@@ -125,7 +125,7 @@ pub fn stand_and_gait(config: &TwinConfig, model: &RobotModel) -> Result<[Margin
     let mut twin = Twin::new(config.clone(), model.clone())?;
     let script = Script::walk(&config.gait, &twin.robot().config)?;
     let gait = format!("{:?} at {} Hz", config.gait.pattern, config.gait.frequency_hz).to_lowercase();
-    let walk = measure(&mut twin, &script, &gait, f64::from(config.gait.ramp_s), GAIT_S);
+    let walk = measure(&mut twin, &script, &gait, crate::scripted::RAMP_S, GAIT_S);
     Ok([stand, walk])
 }
 

@@ -4,6 +4,9 @@ use quaid_robot::{Gait, NUM_SERVOS, RobotConfig};
 
 use crate::{GaitConfig, SimError};
 
+/// The scripted walker stands this long before its gait starts, s (lets the robot settle).
+pub const RAMP_S: f64 = 0.5;
+
 /// A scripted program of normalized servo targets.
 #[derive(Clone, Debug)]
 pub enum Script {
@@ -25,7 +28,7 @@ pub struct Walker {
 impl Script {
     /// The walker `config` describes, for `robot`.
     pub fn walk(config: &GaitConfig, robot: &RobotConfig) -> Result<Self, SimError> {
-        Ok(Script::Walk(Walker { gait: Gait::new(config.params(), robot)?, turn: config.turn, ramp_s: f64::from(config.ramp_s) }))
+        Ok(Script::Walk(Walker { gait: Gait::new(config.params(), robot)?, turn: config.turn, ramp_s: RAMP_S }))
     }
 
     /// Normalized targets at time `t_s`.

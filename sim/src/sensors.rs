@@ -11,6 +11,9 @@ use crate::mocap::{quat_wxyz, small_rotation};
 use crate::servo::gaussian;
 use crate::{ImuConfig, PlatformConfig, RangeConfig};
 
+/// The walls around the platform, seen by the range sensor only, m (estimate: a 15 cm rim).
+const WALL_HEIGHT_M: f32 = 0.15;
+
 pub struct Imu {
     config: ImuConfig,
 }
@@ -42,7 +45,7 @@ pub struct RangeSensor {
 
 impl RangeSensor {
     pub fn new(config: RangeConfig, platform: &PlatformConfig) -> Self {
-        let (hx, hy, h) = (platform.size_x_m / 2.0, platform.size_y_m / 2.0, platform.wall_height_m.max(1e-3) / 2.0);
+        let (hx, hy, h) = (platform.size_x_m / 2.0, platform.size_y_m / 2.0, WALL_HEIGHT_M / 2.0);
         let t = 0.01; // wall half-thickness
         let walls = vec![
             (Pose::from_translation(Vec3::new(0.0, hy + t, h)), Cuboid::new(Vec3::new(hx + 2.0 * t, t, h))),

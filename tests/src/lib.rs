@@ -3,18 +3,8 @@
 pub mod broker;
 pub mod train;
 
-use quaid_robot::mqtt::{LinkConfig, LinkKind, MqttLink};
-use quaid_robot::{Link, QUAID_ROBOT_CONFIG, RobotConfig, ServoCommand};
+use quaid_robot::{QUAID_ROBOT_CONFIG, RobotConfig, ServoCommand};
 use quaid_sim::{StepOutput, Twin, TwinConfig};
-
-/// The link `link` picks, the twin built from `twin` when in-process (what the binary's
-/// `quaid_lab::twin::open_link` does from a training configuration).
-pub fn open_link(link: &LinkConfig, twin: TwinConfig) -> Result<Box<dyn Link + Send>, Box<dyn std::error::Error>> {
-    Ok(match link.kind {
-        LinkKind::InProcess => Box::new(Twin::from_config(twin)?),
-        LinkKind::Mqtt => Box::new(MqttLink::connect(&link.broker_config()?, &link.robot)?),
-    })
-}
 
 /// The default twin configuration with `overrides` (TOML) merged over it.
 pub fn twin_config(overrides: &str) -> TwinConfig {

@@ -2,13 +2,12 @@
 //! must learn (`Reach`), run directories, configurations, and short runs on the twin.
 
 use std::path::PathBuf;
-use std::time::Duration;
 
 use anyhow::Result;
 use quaid_learner::env::{Agg, EpisodeKind, Environment, Step};
-use quaid_learner::{RobotEnv, TrainConfig, TrainOptions, train};
+use quaid_learner::{TrainConfig, TrainOptions, train};
 
-use crate::open_link;
+use quaid_lab::twin::open_env;
 
 /// A point mass on the plane that must reach the origin: x' = clip(x + 0.1·a), r = −|x'|.
 /// The optimal return from the test starts (radius 0.8) is about −2.9; standing still gives −24.
@@ -104,8 +103,7 @@ pub fn seeded_twin(config: &TrainConfig) -> quaid_sim::TwinConfig {
 
 /// A run through the link that `config.link` picks (the in-process twin by default).
 pub fn twin_run(config: &TrainConfig, name: &str) -> (PathBuf, quaid_learner::RunSummary) {
-    let link = open_link(&config.link, seeded_twin(config)).unwrap();
-    let mut env = RobotEnv::new(link, config, &quaid_lab::twin::robot_config(config).unwrap(), Duration::from_secs(2)).unwrap();
+    let mut env = open_env(&config, seeded_twin(config)).unwrap();
     let out = out_dir(name);
     // The learning curve drawn after each test round, as `quaid train` has it.
     let summary = train(config, &mut env, &out, &TrainOptions { draw_curve: Some(quaid_lab::plot::draw_curve), ..Default::default() }).unwrap();

@@ -11,7 +11,8 @@ use quaid_robot::wire::WireMessage;
 use quaid_robot::{Inbound, Link, LinkError, RobotState, ServoCommand};
 use quaid_sim::device::Clock;
 use quaid_tests::broker::{Broker, password};
-use quaid_tests::{DeviceThread, Observer, WAIT, command, open_link, trot_commands, twin_config};
+use quaid_lab::twin::open_link;
+use quaid_tests::{DeviceThread, Observer, WAIT, command, trot_commands, twin_config};
 
 fn mqtt_link_config(broker: &Broker, robot: &str, user: &str) -> LinkConfig {
     LinkConfig {

@@ -6,8 +6,8 @@ use std::time::Duration;
 
 use anyhow::Result;
 use quaid_learner::env::{Agg, EpisodeKind, Environment, Step};
-use quaid_learner::{RobotEnv, TrainOptions, train};
-use quaid_tests::open_link;
+use quaid_learner::{TrainOptions, train};
+use quaid_lab::twin::open_env;
 use quaid_tests::train::{Reach, SMALL, TWIN_SHORT, config, out_dir, seeded_twin, twin_run};
 
 /// The reaching task, until the "robot" is lost after `fail_at` steps.
@@ -74,8 +74,7 @@ fn a_damaged_checkpoint_is_caught_on_load_and_the_previous_one_is_used() {
     verify(&prev).unwrap();
     assert_eq!(verified(&latest).unwrap(), latest);
     let policy = |dir: &std::path::Path| {
-        let link = open_link(&config.link, seeded_twin(&config)).unwrap();
-        let env = RobotEnv::new(link, &config, &quaid_lab::twin::robot_config(&config).unwrap(), Duration::from_secs(2)).unwrap();
+        let env = open_env(&config, seeded_twin(&config)).unwrap();
         quaid_learner::eval::load_policy(&config, &env, dir).map(|_| ())
     };
     // One flipped byte in the actor.
@@ -140,8 +139,7 @@ fn a_finished_run_goes_on_to_a_new_total_and_a_damaged_resume_checkpoint_falls_b
         let (out, first) = twin_run(&config, &format!("more-{schedule:?}"));
         assert_eq!(first.steps, 200);
         let go_on = |steps: u64| {
-            let link = open_link(&config.link, seeded_twin(&config)).unwrap();
-            let mut env = RobotEnv::new(link, &config, &quaid_lab::twin::robot_config(&config).unwrap(), Duration::from_secs(2)).unwrap();
+            let mut env = open_env(&config, seeded_twin(&config)).unwrap();
             quaid_learner::resume(&config, &mut env, &out, &TrainOptions { steps: Some(steps), ..Default::default() })
         };
         let more = go_on(400).unwrap();

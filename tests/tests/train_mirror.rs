@@ -2,14 +2,13 @@
 //! the mirror image; `run.mirror` stores each step twice; `turn_noise` steers exploration.
 
 use std::path::PathBuf;
-use std::time::Duration;
 
+use quaid_learner::env::layout::Part;
 use quaid_learner::env::{EpisodeKind, Environment};
-use quaid_learner::RobotEnv;
-use quaid_tests::open_link;
+use quaid_lab::twin::open_env;
 use quaid_tests::train::{TWIN_SHORT, config, seeded_twin, twin_run};
 
-/// The twin without noise or jitter, direct actions unfiltered at full range: an action is the
+/// The twin without noise or jitter, direct actions unfiltered: an action is the
 /// servo targets. On the 1.17 kg robot at 200 Hz: quaid-lite, light and bouncy, stands rolled by
 /// 0.0025 rad (its mirrored servos quantize and settle each in its own direction) and its turning
 /// trot leaves its mirror image within the second (Σ|r − r'| 29 % of Σ|r|, measured).
@@ -23,7 +22,6 @@ turn_noise = 0.0
 [action]
 mode = "direct"
 filter = 0.0
-range = 1.0
 [twin.servo_link]
 jitter_s = 0.0
 readback_noise_rad = 0.0
@@ -37,17 +35,18 @@ dropout_probability = 0.0
 fn the_twin_driven_by_mirrored_commands_walks_the_mirror_image() {
     let config = config(TWIN_EXACT);
     let robot = quaid_lab::twin::robot_config(&config).unwrap();
-    let env = || RobotEnv::new(open_link(&config.link, seeded_twin(&config)).unwrap(), &config, &robot, Duration::from_secs(2)).unwrap();
+    let env = || open_env(&config, seeded_twin(&config)).unwrap();
     let (mut a, mut b) = (env(), env());
-    let m = a.mirror().unwrap().clone();
+    let layout = a.layout().unwrap().clone();
+    let m = layout.mirror().unwrap();
     // A trot turning left (left stride short), and its mirror image: a trot turning right.
     let gait = quaid_robot::Gait::new(config.gait.clone(), &robot).unwrap();
     let (obs_a, obs_b) = (a.reset(EpisodeKind::Test { offset_rad: 0.0 }).unwrap(), b.reset(EpisodeKind::Test { offset_rad: 0.0 }).unwrap());
     // The default observation ends with the clock (sin, cos): a time signal, the same in both.
-    let physical = 0..obs_a.len() - 2;
+    let physical = 0..layout.find(Part::Clock).unwrap().start;
     let image = m.obs.apply(&obs_a);
     assert!(physical.clone().all(|i| (image[i] - obs_b[i]).abs() < 1e-3), "standing, the robot is its own mirror image: {image:?} vs {obs_b:?}");
-    let (yaw_error, roll) = (3, 5);
+    let (yaw_error, roll) = (layout.find(Part::YawError).unwrap().start, layout.find(Part::Roll).unwrap().start);
     let (mut worst, mut size) = (vec![0f32; obs_a.len()], vec![0f32; obs_a.len()]);
     let mut returns = (0f32, 0f32);
     // One second: contact dynamics are chaotic (rapier's solver order and rounding are not
@@ -93,7 +92,7 @@ fn with_run_mirror_each_step_is_stored_twice_and_earns_one_update() {
 #[test]
 fn turn_noise_steers_exploration_and_repeats_exactly() {
     let (plain, _) = twin_run(&config(&TWIN_SHORT.replace("replay_capacity = 1000", "replay_capacity = 1000\nturn_noise = 0.0")), "turn-off");
-    let turning = config(&TWIN_SHORT.replace("replay_capacity = 1000", "replay_capacity = 1000\nturn_noise = 0.5\nturn_noise_hold_steps = 10"));
+    let turning = config(&TWIN_SHORT.replace("replay_capacity = 1000", "replay_capacity = 1000\nturn_noise = 0.5"));
     let (a, _) = twin_run(&turning, "turn-a");
     let (b, _) = twin_run(&turning, "turn-b");
     let (rows_plain, rows_a) = (train_rows(&plain), train_rows(&a));

@@ -4,12 +4,13 @@
 
 use std::time::Duration;
 
-use quaid_learner::{RobotEnv, TrainConfig, TrainOptions, train};
+use quaid_learner::{TrainConfig, TrainOptions, train};
 use quaid_robot::mqtt::{LinkConfig, LinkKind};
 use quaid_sim::device::Clock;
 use quaid_tests::broker::{Broker, password};
 use quaid_tests::train::{TWIN_SHORT, config, out_dir, seeded_twin, twin_run};
-use quaid_tests::{DeviceThread, open_link};
+use quaid_lab::twin::open_env;
+use quaid_tests::DeviceThread;
 
 #[test]
 fn training_through_mosquitto_to_the_twin_is_the_in_process_run() {
@@ -56,8 +57,7 @@ fn training_through_mosquitto_rides_out_broker_restarts_and_a_frozen_broker() {
     let out = out_dir("outage");
     let run_out = out.clone();
     let trainer = std::thread::spawn(move || {
-        let link = open_link(&remote.link, seeded_twin(&remote)).unwrap();
-        let mut env = RobotEnv::new(link, &remote, &quaid_lab::twin::robot_config(&remote).unwrap(), remote.link.telemetry_timeout()).unwrap();
+        let mut env = open_env(&remote, seeded_twin(&remote)).unwrap();
         let summary = train(&remote, &mut env, &run_out, &TrainOptions::default());
         (summary, env.counters())
     });
@@ -105,8 +105,7 @@ fn a_broker_gone_for_good_stops_the_run_after_the_outage_limit_with_the_networks
     let out = out_dir("gone");
     let run_out = out.clone();
     let trainer = std::thread::spawn(move || {
-        let link = open_link(&remote.link, seeded_twin(&remote)).unwrap();
-        let mut env = RobotEnv::new(link, &remote, &quaid_lab::twin::robot_config(&remote).unwrap(), remote.link.telemetry_timeout()).unwrap();
+        let mut env = open_env(&remote, seeded_twin(&remote)).unwrap();
         train(&remote, &mut env, &run_out, &TrainOptions::default()).map(|_| ())
     });
     while std::fs::read_to_string(out.join("episodes.csv")).map_or(0, |t| t.lines().count()) < 3 {

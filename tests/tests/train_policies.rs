@@ -1,10 +1,9 @@
 //! The shipped policies (learner/results/policies) on the twin: they still walk, and one follows
 //! the line and the quasi-circle; the scripted steering walker follows every course.
 
-use std::time::Duration;
 
-use quaid_learner::{RobotEnv, TrainConfig};
-use quaid_tests::open_link;
+use quaid_learner::TrainConfig;
+use quaid_lab::twin::open_env;
 use quaid_tests::train::out_dir;
 
 /// The shipped best policies (learner/results/policies: actor + frozen encoder + config) still
@@ -18,8 +17,7 @@ fn the_shipped_policies_still_walk() {
         let config = TrainConfig::load(&dir.join("config.toml")).unwrap();
         let mut twin = quaid_lab::twin::twin_config(&config).unwrap();
         twin.seed = 1000;
-        let link = open_link(&config.link, twin).unwrap();
-        let mut env = RobotEnv::new(link, &config, &quaid_lab::twin::robot_config(&config).unwrap(), Duration::from_secs(2)).unwrap();
+        let mut env = open_env(&config, twin).unwrap();
         let eval = quaid_learner::evaluate(&config, &mut env, &dir, &config.run.test_heading_offsets_deg, 1).unwrap();
         let distance = quaid_learner::record::metric(&eval.mean, "distance_m");
         assert!(distance >= 1.0, "{strategy}: {distance} m along the heading");

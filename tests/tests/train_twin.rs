@@ -2,11 +2,10 @@
 //! repeating exactly; an episode ended where the robot leaves the platform; the concurrent
 //! schedule; a bad twin section refused; a stop ending any episode.
 
-use std::time::Duration;
 
 use quaid_learner::env::{EpisodeKind, Environment};
-use quaid_learner::{RobotEnv, TrainConfig};
-use quaid_tests::open_link;
+use quaid_learner::TrainConfig;
+use quaid_lab::twin::open_env;
 use quaid_tests::train::{TWIN_SHORT, config, seeded_twin, twin_run};
 
 #[test]
@@ -62,15 +61,19 @@ fn a_short_run_on_the_twin_writes_logs_and_checkpoints_and_repeats_exactly() {
 #[test]
 fn leaving_the_platform_ends_the_episode_there() {
     // A platform so small that the warm-up's flailing leaves it within an episode.
-    let small = "[twin.platform]\nsize_x_m = 0.5\nsize_y_m = 0.5\nreset_margin_m = 0.1\nreset_yaw = \"random\"\n";
+    let small = "[twin.platform]\nsize_x_m = 0.5\nsize_y_m = 0.5\n";
     let config = config(&format!("{TWIN_SHORT}\n{small}"));
     let (out, _) = twin_run(&config, "exit-end");
     let episodes = std::fs::read_to_string(out.join("episodes.csv")).unwrap();
     std::fs::remove_dir_all(out).ok();
     // (kind, steps, exits)
-    let ended: Vec<_> = episodes.lines().skip(1).map(|l| {
+    let mut lines = episodes.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (kind, steps, exits) = (col("kind"), col("steps"), col("exits"));
+    let ended: Vec<_> = lines.map(|l| {
         let f: Vec<&str> = l.split(',').collect();
-        (f[0].to_owned(), f[3].parse::<usize>().unwrap(), f[16].parse::<f64>().unwrap())
+        (f[kind].to_owned(), f[steps].parse::<usize>().unwrap(), f[exits].parse::<f64>().unwrap())
     }).collect();
     assert!(ended.iter().any(|r| r.0 == "train" && r.2 > 0.0), "the robot never left the small platform: {ended:?}");
     assert!(ended.iter().filter(|r| r.2 > 0.0).all(|r| r.1 < 50 && r.2 == 1.0), "{ended:?}");
@@ -108,8 +111,7 @@ fn a_bad_twin_section_is_refused_naming_the_field() {
 #[test]
 fn a_stop_ends_any_episode_at_its_next_step() {
     let config = config(TWIN_SHORT);
-    let link = open_link(&config.link, seeded_twin(&config)).unwrap();
-    let mut env = RobotEnv::new(link, &config, &quaid_lab::twin::robot_config(&config).unwrap(), Duration::from_secs(2)).unwrap();
+    let mut env = open_env(&config, seeded_twin(&config)).unwrap();
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     env.stop_on(stop.clone());
     env.reset(EpisodeKind::Test { offset_rad: 0.0 }).unwrap();

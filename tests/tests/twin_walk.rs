@@ -169,11 +169,6 @@ fn a_kneeling_robot_is_stuck_and_set_back_on_its_feet() {
         step(&mut twin, 100 + k, [0.0; 8]);
     }
     assert!(twin.truth().tilt_rad.to_degrees() < 3.0, "tilt {}° after re-placement", twin.truth().tilt_rad.to_degrees());
-    // Off, it kneels on.
-    let mut off = Twin::from_config(twin_config("[platform]\nstuck_enabled = false\nstuck_tilt_deg = 15.0")).unwrap();
-    for k in 0..100 {
-        assert!(step(&mut off, k + 1, KNEEL).interventions.is_empty());
-    }
 }
 
 #[test]

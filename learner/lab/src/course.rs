@@ -3,7 +3,7 @@
 //!
 //! Pure logic on positions and times, so that it is tested without a robot; `quaid validate`
 //! (to come) feeds it the environment's pose and applies its heading with
-//! `Environment::set_heading`.
+//! `RobotEnv::set_heading`.
 
 use std::f64::consts::PI;
 use std::path::Path;

@@ -4,7 +4,7 @@
 //! `quaid_robot::Link` and does not depend on the twin.
 
 use anyhow::{Context, Result};
-use quaid_robot::mqtt::{LinkKind, MqttLink};
+use quaid_robot::mqtt::{LinkConfig, LinkKind, MqttLink};
 use quaid_robot::{Link, RobotConfig};
 use quaid_sim::{Twin, TwinConfig};
 
@@ -28,15 +28,15 @@ pub fn robot_config(config: &TrainConfig) -> Result<RobotConfig> {
 /// The environment over the link `[link]` picks (the in-process twin built from `twin`, or the
 /// robot over MQTT), for the robot the configuration names.
 pub fn open_env(config: &TrainConfig, twin: TwinConfig) -> Result<RobotEnv> {
-    let link = open_link(config, twin).context("opening the link to the robot")?;
+    let link = open_link(&config.link, twin).context("opening the link to the robot")?;
     RobotEnv::new(link, config, &robot_config(config)?, config.link.telemetry_timeout())
 }
 
 /// Opens the link `[link]` picks: the in-process twin built from `twin`, or an MQTT connection
 /// to the robot (then `twin` is not used: the robot is wherever the broker says).
-pub fn open_link(config: &TrainConfig, twin: TwinConfig) -> Result<Box<dyn Link + Send>> {
-    Ok(match config.link.kind {
+pub fn open_link(link: &LinkConfig, twin: TwinConfig) -> Result<Box<dyn Link + Send>> {
+    Ok(match link.kind {
         LinkKind::InProcess => Box::new(Twin::from_config(twin).context("building the twin")?),
-        LinkKind::Mqtt => Box::new(MqttLink::connect(&config.link.broker_config()?, &config.link.robot)?),
+        LinkKind::Mqtt => Box::new(MqttLink::connect(&link.broker_config()?, &link.robot)?),
     })
 }

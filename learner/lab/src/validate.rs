@@ -89,13 +89,13 @@ pub struct Frame {
 /// of the robot's clock, keeping the body every `frame_every_s` (0: never) where `env` knows it.
 /// The robot should stand at the course's start (the twin is put there by the caller); the run
 /// starts from wherever it is.
-pub fn follow(env: &mut dyn Environment, encoder: &GruEncoder, agent: &mut dyn Agent, course: Course, cfg: FollowConfig, max_time_s: f64, frame_every_s: f64) -> Result<Validation> {
+pub fn follow(env: &mut RobotEnv, encoder: &GruEncoder, agent: &mut dyn Agent, course: Course, cfg: FollowConfig, max_time_s: f64, frame_every_s: f64) -> Result<Validation> {
     ensure!(max_time_s.is_finite() && max_time_s > 0.0, "the validation's time limit must be a positive number of seconds, got {max_time_s}");
     course.validate()?;
     cfg.validate()?;
     let mut ctl = HeadingController::new(course.clone(), cfg.clone());
     let obs = env.reset(EpisodeKind::Test { offset_rad: 0.0 })?;
-    let Some((mut p, yaw, t0)) = env.pose_now() else { bail!("this environment gives no pose: nothing to validate") };
+    let Some((mut p, yaw, t0)) = env.pose_now() else { bail!("the robot gave no pose: nothing to validate") };
     let mut heading = yaw;
     let mut h = encoder.step(&obs, &encoder.reset());
     let mut state = [obs.as_slice(), &h].concat();

@@ -4,11 +4,8 @@
 
 use quaid_robot::NUM_SERVOS;
 
-use super::RobotEnv;
 use super::layout::STRIDE_ACTIONS;
-
-/// The control period assumed until the robot's clock has shown one (the paper's 20 Hz loop).
-pub(super) const NOMINAL_PERIOD_S: f64 = 0.05;
+use super::robot::RobotEnv;
 
 impl RobotEnv {
     /// The servo targets for ā at the current gait phase.
@@ -16,7 +13,7 @@ impl RobotEnv {
         let a = &self.action_cfg;
         let f = &self.state.filtered;
         match &self.gait {
-            None => std::array::from_fn(|i| (a.range as f32 * f[i]).clamp(-1.0, 1.0)),
+            None => std::array::from_fn(|i| f[i].clamp(-1.0, 1.0)),
             Some(gait) => {
                 let m = a.stride_modulation;
                 let base = gait.targets(self.state.phase, STRIDE_ACTIONS.map(|i| 1.0 + m * f64::from(f[i])));

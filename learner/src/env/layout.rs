@@ -1,11 +1,13 @@
 //! What the robot's observation and action hold, in order, in one table: the observer fills
 //! the observation by it ([`super::observation`]), the left-right mirror map is built from it
-//! ([`super::mirror`]), and tests and tools find a part by name instead of by position.
+//! ([`super::mirror`]: each part's [`Reflect`]), and tests and tools find a part by name instead
+//! of by position.
 
 use std::ops::Range;
 
-use quaid_robot::NUM_SERVOS;
+use quaid_robot::{NUM_SERVOS, RobotConfig};
 
+use super::mirror::{Mirror, Reflect};
 use crate::config::{ActionMode, ObservationConfig};
 
 /// A part of the observation. Each is switched on and off by the `[observation]` key of its name.
@@ -28,21 +30,6 @@ pub enum Part {
     FilteredAction,
     /// sin, cos of 2π × the gait phase (not in the paper).
     Clock,
-}
-
-/// How a part maps onto the robot's left-right mirror image.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Reflect {
-    /// Unchanged (a distance, a current, a time).
-    Same,
-    /// Negated (an angle about the vertical or the forward axis).
-    Negated,
-    /// Each servo becomes the other side's of the same leg position.
-    Servos,
-    /// As the action is mirrored.
-    Actions,
-    /// Half a cycle on: (sin, cos) of 2π(φ + 0.5), both negated.
-    HalfCycle,
 }
 
 /// The table: every part in observation order, its key, its length (actions: `act_dim`) and
@@ -77,6 +64,8 @@ pub struct Layout {
     parts: Vec<(Part, Range<usize>)>,
     act_dim: usize,
     mode: ActionMode,
+    /// The robot's left-right mirror image of observations and actions, where it is known.
+    mirror: Option<Mirror>,
 }
 
 impl Layout {
@@ -99,7 +88,18 @@ impl Layout {
                 at += n;
             }
         }
-        Self { parts, act_dim, mode }
+        Self { parts, act_dim, mode, mirror: None }
+    }
+
+    /// With the mirror map for `robot`'s calibration.
+    pub fn with_mirror(mut self, robot: &RobotConfig) -> Self {
+        self.mirror = Some(Mirror::new(robot, self.parts().map(|(_, r, reflect)| (r, reflect)), self.stride_actions()));
+        self
+    }
+
+    /// The mirror map (`run.mirror`), where the layout has one.
+    pub fn mirror(&self) -> Option<&Mirror> {
+        self.mirror.as_ref()
     }
 
     pub fn obs_dim(&self) -> usize {

@@ -6,8 +6,23 @@
 
 use quaid_robot::{NUM_SERVOS, RobotConfig};
 
-use super::layout::{Layout, Reflect};
-use crate::config::ActionMode;
+use std::ops::Range;
+
+
+/// How a part maps onto the robot's left-right mirror image.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Reflect {
+    /// Unchanged (a distance, a current, a time).
+    Same,
+    /// Negated (an angle about the vertical or the forward axis).
+    Negated,
+    /// Each servo becomes the other side's of the same leg position.
+    Servos,
+    /// As the action is mirrored.
+    Actions,
+    /// Half a cycle on: (sin, cos) of 2π(φ + 0.5), both negated.
+    HalfCycle,
+}
 
 /// `out[i] = scale[i] · in[src[i]] + offset[i]`.
 #[derive(Clone, Debug, PartialEq)]
@@ -44,9 +59,11 @@ pub struct Mirror {
 }
 
 impl Mirror {
-    /// The map for `robot`'s calibration and this observation and action layout.
-    pub fn new(robot: &RobotConfig, layout: &Layout, range: f64) -> Self {
-        let mode = layout.mode();
+    /// The map for `robot`'s calibration, an observation of these parts (where each lies, how
+    /// it reflects) and actions of eight servo targets — with `stride` (gait mode) residuals
+    /// on the gait, its left and right stride actions at these indices; else (direct mode)
+    /// the targets themselves.
+    pub(super) fn new(robot: &RobotConfig, parts: impl Iterator<Item = (Range<usize>, Reflect)>, stride: Option<[usize; 2]>) -> Self {
         // Servo i's mirror is the other side's servo of the same leg position (command order fl,
         // fr, rl, rr): its angle q is i's, pitch keeping its sense in the mirror. In normalized
         // units u = (q − neutral − trim) / (direction · half range), an affine map.
@@ -57,13 +74,13 @@ impl Mirror {
             let offset = at(0.0);
             (m, at(1.0) - offset, offset)
         };
-        // Servo targets as actions: direct, u = range · ā; gait, a residual on the gait (whose
+        // Servo targets as actions: direct, u = ā; gait, a residual on the gait (whose
         // own targets the map carries over, see the test), so without the offset.
         let servo_action = |i: usize| -> (usize, f32, f32) {
             let (m, s, o) = servo(i);
-            match mode {
-                ActionMode::Direct => (m, s, o / range as f32),
-                ActionMode::Gait => (m, s, 0.0),
+            match stride {
+                None => (m, s, o),
+                Some(_) => (m, s, 0.0),
             }
         };
         let mut action = Affine::new(Vec::new(), Vec::new(), Vec::new());
@@ -71,14 +88,14 @@ impl Mirror {
             let (m, s, o) = servo_action(i);
             action.push(m, s, o);
         }
-        if let Some([left, right]) = layout.stride_actions() {
+        if let Some([left, right]) = stride {
             // The left and right stride scales swap.
             action.push(right, 1.0, 0.0);
             action.push(left, 1.0, 0.0);
         }
 
         let mut map = Affine::new(Vec::new(), Vec::new(), Vec::new());
-        for (_, range, reflect) in layout.parts() {
+        for (range, reflect) in parts {
             let base = range.start;
             match reflect {
                 Reflect::Same => map.push(base, 1.0, 0.0),
@@ -101,14 +118,16 @@ mod tests {
     use quaid_robot::{Gait, GaitPattern, GaitParams};
 
     use super::*;
-    use crate::config::TrainConfig;
+    use crate::config::{ActionMode, TrainConfig};
+    use crate::env::Layout;
 
     #[test]
     fn the_mirror_of_a_gait_is_the_gait_half_a_cycle_on_with_its_sides_swapped() {
         let robot = RobotConfig::builtin();
         let config = TrainConfig::default();
-        // Direct mode at full range: the action map is the servo map itself.
-        let m = Mirror::new(&robot, &Layout::new(&config.observation, ActionMode::Direct), 1.0);
+        // Direct mode: the action map is the servo map itself.
+        let layout = Layout::new(&config.observation, ActionMode::Direct).with_mirror(&robot);
+        let m = layout.mirror().unwrap();
         for pattern in [GaitPattern::Trot, GaitPattern::Crawl] {
             let gait = Gait::new(GaitParams { pattern, frequency_hz: 1.5, stride_m: Some(0.1), lift_m: Some(0.03), duty: 0.5, height_m: Some(0.0) }, &robot).unwrap();
             for k in 0..20 {
@@ -123,7 +142,8 @@ mod tests {
         }
         // The map is its own inverse, observations and actions, in both modes.
         for mode in [ActionMode::Direct, ActionMode::Gait] {
-            let m = Mirror::new(&robot, &Layout::new(&config.observation, mode), 0.7);
+            let layout = Layout::new(&config.observation, mode).with_mirror(&robot);
+            let m = layout.mirror().unwrap();
             let n = m.obs.src.len();
             let x: Vec<f32> = (0..n).map(|i| (i as f32 * 0.37).sin()).collect();
             let back = m.obs.apply(&m.obs.apply(&x));

@@ -7,7 +7,8 @@ use quaid_robot::NUM_SERVOS;
 
 use super::layout::Part;
 use super::reward::CM_PER_M;
-use super::{RobotEnv, Sample, along, wrap};
+use super::pose::{Sample, along, wrap};
+use super::robot::RobotEnv;
 
 impl RobotEnv {
     /// The observation toward `heading`.

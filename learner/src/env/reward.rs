@@ -3,7 +3,7 @@
 
 use quaid_robot::NUM_SERVOS;
 
-use super::{Agg, RobotEnv};
+use super::environment::Agg;
 use crate::config::RewardWeights;
 
 /// Centimetres per metre: Δd enters the observation and the reward in cm (README, "Reward").
@@ -28,7 +28,7 @@ pub(super) struct Motion {
     pub(super) prev_err: f64,
     pub(super) err: f64,
     pub(super) roll: f64,
-    /// What the current term charges ([`RobotEnv::current_penalised`]), A.
+    /// What the current term charges ([`current_penalised`]), A.
     pub(super) current_a: f64,
 }
 
@@ -128,15 +128,13 @@ pub(super) fn metric_row(terms: &RewardTerms, m: &StepMeasures) -> Vec<f64> {
     terms.values().into_iter().chain(m.values()).collect()
 }
 
-impl RobotEnv {
-    /// The total current above the observation's threshold (what the robot reports).
-    pub(super) fn current_above_threshold(&self, current_a: &[f32; NUM_SERVOS]) -> f64 {
-        (current_a.iter().map(|c| c.abs() as f64).sum::<f64>() - self.obs_cfg.current_threshold_a).max(0.0)
-    }
+/// The total current above the observation's threshold (what the robot reports).
+pub(super) fn current_above_threshold(threshold_a: f64, current_a: &[f32; NUM_SERVOS]) -> f64 {
+    (current_a.iter().map(|c| c.abs() as f64).sum::<f64>() - threshold_a).max(0.0)
+}
 
-    /// What the current term penalises: the paper's total above its threshold, or the stalls.
-    pub(super) fn current_penalised(&self, current_a: &[f32; NUM_SERVOS]) -> f64 {
-        let per_servo = self.weights.current_per_servo_a;
-        if per_servo > 0.0 { current_a.iter().map(|c| (c.abs() as f64 - per_servo).max(0.0)).sum() } else { self.current_above_threshold(current_a) }
-    }
+/// What the current term charges: the paper's total above its threshold, or the stalls.
+pub(super) fn current_penalised(w: &RewardWeights, threshold_a: f64, current_a: &[f32; NUM_SERVOS]) -> f64 {
+    let per_servo = w.current_per_servo_a;
+    if per_servo > 0.0 { current_a.iter().map(|c| (c.abs() as f64 - per_servo).max(0.0)).sum() } else { current_above_threshold(threshold_a, current_a) }
 }

@@ -12,21 +12,11 @@
 //! set the trainer builds); `tests/tests/core_parity.rs` checks it against serde_json.
 
 use crate::number::{Num, number};
+pub use crate::syntax::SyntaxError;
+use crate::syntax::err;
 
 /// serde_json's nesting limit: entering the 128th level of arrays and objects is an error.
 const MAX_DEPTH: u32 = 128;
-
-/// Where and why a payload is not JSON.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct SyntaxError {
-    /// Byte offset.
-    pub at: usize,
-    pub what: &'static str,
-}
-
-pub(crate) fn err<T>(at: usize, what: &'static str) -> Result<T, SyntaxError> {
-    Err(SyntaxError { at, what })
-}
 
 fn is_ws(b: u8) -> bool {
     matches!(b, b' ' | b'\n' | b'\t' | b'\r')

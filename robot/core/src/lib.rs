@@ -17,6 +17,7 @@ pub mod encode;
 mod json;
 mod number;
 mod pow10;
+mod syntax;
 pub mod streams;
 
 #[cfg(test)]

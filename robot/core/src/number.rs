@@ -3,7 +3,7 @@
 //! multiplication or division by a power of ten, as serde_json does (not always correctly
 //! rounded; the same result is what matters here), an infinite one an error.
 
-use crate::json::{SyntaxError, err};
+use crate::syntax::{SyntaxError, err};
 use crate::pow10::POW10;
 
 /// A JSON number as serde_json's parser classifies it.

@@ -53,8 +53,9 @@ pub struct LinkConfig {
     /// How long the trainer waits for a telemetry sample before calling the robot lost.
     #[serde(default = "default_telemetry_timeout_ms")]
     pub telemetry_timeout_ms: u64,
-    /// Bounded queue capacity (inbound messages, outbound requests).
-    #[serde(default = "default_queue")]
+    /// Bounded queue capacity (inbound messages, outbound requests). Not a configuration key
+    /// (1024 messages: 50 s of telemetry at 20 Hz).
+    #[serde(skip, default = "default_queue")]
     pub queue: usize,
     /// How long the trainer rides out a link outage (broker down, robot silent or offline),
     /// seconds, before it gives up with an error; 0: give up at the first timeout.

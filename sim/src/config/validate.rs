@@ -49,9 +49,7 @@ impl TwinConfig {
         let pl = &self.platform;
         check("platform.size_x_m", pl.size_x_m, 0.2, 1000.0)?;
         check("platform.size_y_m", pl.size_y_m, 0.2, 1000.0)?;
-        check("platform.wall_height_m", pl.wall_height_m, 0.0, 10.0)?;
         check("platform.start_yaw_rad", pl.start_yaw_rad, -10.0, 10.0)?;
-        check("platform.reset_margin_m", pl.reset_margin_m, 0.0, pl.size_x_m.min(pl.size_y_m) / 2.0)?;
         check("platform.fall_tilt_deg", pl.fall_tilt_deg, 1.0, 180.0)?;
         check("platform.fall_duration_s", pl.fall_duration_s, 0.0, 60.0)?;
         check("platform.stuck_tilt_deg", pl.stuck_tilt_deg, 1.0, 180.0)?;
@@ -90,7 +88,6 @@ impl TwinConfig {
         let g = &self.gait;
         g.params().validate("gait")?;
         check("gait.turn", g.turn as f32, -2.0, 2.0)?;
-        check("gait.ramp_s", g.ramp_s, 0.0, 3600.0)?;
         let dv = &self.device;
         check("device.watchdog_ms", dv.watchdog_ms as f32, 10.0, 60_000.0)?;
         check("device.stale_ms", dv.stale_ms as f32, 1.0, 60_000.0)?;

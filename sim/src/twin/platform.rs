@@ -2,11 +2,8 @@
 //! is stuck (tilted, sunk or with a joint forced outside its travel), and records each time.
 
 use quaid_robot::{Intervention, InterventionKind};
-use rand::Rng;
-
 use super::{Truth, Twin};
 use crate::world::Placement;
-use crate::{ResetPlacement, ResetYaw};
 
 impl Twin {
     /// The person at the platform: puts the robot back when it has left the platform or fallen.
@@ -23,7 +20,7 @@ impl Twin {
             } else {
                 self.state.fallen_for_s = 0.0;
             }
-            if platform.stuck_enabled && self.trapped(&truth) {
+            if self.trapped(&truth) {
                 self.state.stuck_for_s += period;
             } else {
                 self.state.stuck_for_s = 0.0;
@@ -31,20 +28,15 @@ impl Twin {
             if self.state.fallen_for_s >= f64::from(platform.fall_duration_s) {
                 Some(InterventionKind::Fell)
             } else {
-                (platform.stuck_enabled && self.state.stuck_for_s >= f64::from(platform.stuck_duration_s)).then_some(InterventionKind::Stuck)
+                (self.state.stuck_for_s >= f64::from(platform.stuck_duration_s)).then_some(InterventionKind::Stuck)
             }
         };
         let Some(kind) = kind else { return Vec::new() };
-        let (hx, hy) = (platform.size_x_m / 2.0 - platform.reset_margin_m, platform.size_y_m / 2.0 - platform.reset_margin_m);
-        let [px, py] = match platform.reset {
-            ResetPlacement::Center => [0.0, 0.0],
-            ResetPlacement::Inside => [x.clamp(-hx, hx), y.clamp(-hy, hy)],
-        };
-        let yaw = match platform.reset_yaw {
-            ResetYaw::Keep => truth.yaw_rad,
-            ResetYaw::FaceCenter => (-py).atan2(-px),
-            ResetYaw::Random => self.state.streams.platform.random_range(-std::f32::consts::PI..std::f32::consts::PI),
-        };
+        // Carried back to the middle of the platform, facing as it was. (Put back inside the
+        // edge it crossed, facing the centre or anywhere, was tried for training episodes that
+        // went on after an exit and did not help: README "What did not close it".)
+        let [px, py] = [0.0, 0.0];
+        let yaw = truth.yaw_rad;
         let placement = Placement {
             x_m: px,
             y_m: py,
