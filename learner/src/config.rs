@@ -235,7 +235,7 @@ impl TrainConfig {
         let mut merged: toml::Table = DEFAULT_TRAIN_CONFIG.parse().context("the embedded training configuration")?;
         let user: toml::Table = text.parse().with_context(|| format!("training configuration {origin} is not valid TOML"))?;
         merge_config(&mut merged, user);
-        let config: Self = toml::Value::Table(merged).try_into().with_context(|| format!("training configuration {origin}"))?;
+        let config: Self = toml::Value::Table(merged).try_into().map_err(removed_key_hint).with_context(|| format!("training configuration {origin}"))?;
         config.validate().with_context(|| format!("training configuration {origin}"))?;
         Ok(config)
     }
@@ -304,6 +304,31 @@ impl TrainConfig {
     }
 }
 
+/// Keys that configurations had and no longer have (README "Removed switches"): a run folder
+/// saved before still names them.
+const REMOVED_KEYS: [&str; 12] = [
+    "warmup_sigma", "turn_noise_hold_steps", "clock_hz", "range", "adam_epsilon", "queue",
+    "wall_height_m", "reset", "reset_yaw", "reset_margin_m", "stuck_enabled", "ramp_s",
+];
+
+/// The removed key an "unknown field" error names, if it names one.
+pub fn removed_key(message: &str) -> Option<&'static str> {
+    REMOVED_KEYS.iter().copied().find(|k| message.contains(&format!("unknown field `{k}`")))
+}
+
+/// What to do about a removed key in a configuration.
+pub fn removed_key_advice(key: &str) -> String {
+    format!("`{key}` was removed (README \"Removed switches\"): delete its line, or run learner/scripts/drop-removed-keys.py on the file")
+}
+
+/// An unknown key that was removed says so, and how to drop it from a saved configuration.
+fn removed_key_hint(e: toml::de::Error) -> anyhow::Error {
+    match removed_key(&e.to_string()) {
+        Some(key) => anyhow::Error::from(e).context(removed_key_advice(key)),
+        None => e.into(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -328,6 +353,10 @@ mod tests {
     #[test]
     fn malformed_configs_name_what_is_wrong() {
         assert!(err("[run]\nepisodes_steps = 3").contains("unknown field `episodes_steps`"), "{}", err("[run]\nepisodes_steps = 3"));
+        // A saved run's configuration with a key since removed says how to drop it.
+        let old = err("[action]\nrange = 1.0");
+        assert!(old.contains("`range` was removed") && old.contains("drop-removed-keys.py"), "{old}");
+        assert!(!err("[run]\nepisodes_steps = 3").contains("was removed"));
         assert!(err("[heading]\nsigma_deg = -1.0").contains("heading.sigma_deg"));
         assert!(err("[run]\nepisode_steps = 0").contains("run.episode_steps"));
         assert!(err("[heading]\nstrategy = \"spiral\"").contains("unknown variant `spiral`"));
