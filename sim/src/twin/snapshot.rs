@@ -31,7 +31,10 @@ impl Twin {
         let s: Snapshot<rapier3d::prelude::PhysicsWorld, TwinState> =
             postcard::from_bytes(bytes).map_err(|e| SimError::Snapshot(format!("the saved state does not decode ({e}); it is damaged or from another version of quaid")))?;
         if s.made_by != self.made_by() {
-            return Err(SimError::Snapshot("the saved state is of a twin with another configuration (seed, physics, robot or domain randomization)".into()));
+            return Err(SimError::Snapshot(
+                "the saved state is of a twin with another configuration (seed, physics, robot or domain randomization), or of one saved by another version of quaid (whose configuration had other keys): resume it with the version that made it, or train the run again"
+                    .into(),
+            ));
         }
         // A fresh build has the same handles as the world saved (every build, the first and each
         // re-placement, inserts the same bodies in the same order).
