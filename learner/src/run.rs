@@ -21,6 +21,9 @@ use crate::logs::{write_episode, write_row};
 use crate::record::{EpisodeRecord, TestRound};
 use crate::run_dir::{RunDir, candidate_steps, prune_candidates};
 
+/// Draws a learning curve: a stem (`.svg` and `.png` to add) and the test rounds so far.
+pub type DrawCurve = fn(&Path, &[TestRound]) -> Result<()>;
+
 /// Overrides from the command line.
 #[derive(Clone, Debug, Default)]
 pub struct TrainOptions {
@@ -38,7 +41,7 @@ pub struct TrainOptions {
     /// Draws the learning curve after each test round: called with [`RunDir::learning_curve`]
     /// (a stem, `.svg` and `.png` to add) and the test rounds so far. The library draws no
     /// pictures itself; `quaid train` passes `quaid_lab::plot::draw_curve`.
-    pub draw_curve: Option<fn(&Path, &[TestRound]) -> Result<()>>,
+    pub draw_curve: Option<DrawCurve>,
 }
 
 /// `summary.json`: how a run ended.

@@ -103,7 +103,7 @@ pub fn seeded_twin(config: &TrainConfig) -> quaid_sim::TwinConfig {
 
 /// A run through the link that `config.link` picks (the in-process twin by default).
 pub fn twin_run(config: &TrainConfig, name: &str) -> (PathBuf, quaid_learner::RunSummary) {
-    let mut env = open_env(&config, seeded_twin(config)).unwrap();
+    let mut env = open_env(config, seeded_twin(config)).unwrap();
     let out = out_dir(name);
     // The learning curve drawn after each test round, as `quaid train` has it.
     let summary = train(config, &mut env, &out, &TrainOptions { draw_curve: Some(quaid_lab::plot::draw_curve), ..Default::default() }).unwrap();
