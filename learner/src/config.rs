@@ -10,6 +10,10 @@ use quaid_robot::merge_toml;
 use quaid_robot::mqtt::LinkConfig;
 use serde::{Deserialize, Serialize};
 
+mod removed;
+pub use removed::{removed_key, removed_key_advice};
+use removed::removed_key_hint;
+
 pub const DEFAULT_TRAIN_CONFIG: &str = include_str!("../configs/default.toml");
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -301,31 +305,6 @@ impl TrainConfig {
         self.link.broker_config()?;
         // The [twin] section is the twin's to check (the binary does, before it builds one).
         Ok(())
-    }
-}
-
-/// Keys that configurations had and no longer have (README "Removed switches"): a run folder
-/// saved before still names them.
-const REMOVED_KEYS: [&str; 12] = [
-    "warmup_sigma", "turn_noise_hold_steps", "clock_hz", "range", "adam_epsilon", "queue",
-    "wall_height_m", "reset", "reset_yaw", "reset_margin_m", "stuck_enabled", "ramp_s",
-];
-
-/// The removed key an "unknown field" error names, if it names one.
-pub fn removed_key(message: &str) -> Option<&'static str> {
-    REMOVED_KEYS.iter().copied().find(|k| message.contains(&format!("unknown field `{k}`")))
-}
-
-/// What to do about a removed key in a configuration.
-pub fn removed_key_advice(key: &str) -> String {
-    format!("`{key}` was removed (README \"Removed switches\"): delete its line, or run learner/scripts/drop-removed-keys.py on the file")
-}
-
-/// An unknown key that was removed says so, and how to drop it from a saved configuration.
-fn removed_key_hint(e: toml::de::Error) -> anyhow::Error {
-    match removed_key(&e.to_string()) {
-        Some(key) => anyhow::Error::from(e).context(removed_key_advice(key)),
-        None => e.into(),
     }
 }
 
