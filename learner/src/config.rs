@@ -11,8 +11,7 @@ use quaid_robot::mqtt::LinkConfig;
 use serde::{Deserialize, Serialize};
 
 mod removed;
-pub use removed::{removed_key, removed_key_advice};
-use removed::removed_key_hint;
+pub use removed::removed_key_hint;
 
 pub const DEFAULT_TRAIN_CONFIG: &str = include_str!("../configs/default.toml");
 

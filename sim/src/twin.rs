@@ -96,9 +96,6 @@ struct Streams {
     mocap: ChaCha8Rng,
     imu: ChaCha8Rng,
     range: ChaCha8Rng,
-    /// Drew the re-placement yaw of a `platform.reset_yaw` since removed (the robot is put back
-    /// facing as it was); kept so that resumable checkpoints made before still restore.
-    platform: ChaCha8Rng,
 }
 
 pub struct Twin {

@@ -13,14 +13,7 @@ use quaid_learner::{RobotEnv, TrainConfig};
 /// The twin's defaults with the training file's `[twin]` section over them (and its seed).
 pub fn twin_config(config: &TrainConfig) -> Result<TwinConfig> {
     let text = toml::to_string(&config.twin).context("re-encoding the [twin] section")?;
-    let mut twin = TwinConfig::from_toml_str(&text, "[twin] section of the training configuration", std::env::current_dir()?).map_err(|e| {
-        let removed = quaid_learner::config::removed_key(&e.to_string());
-        let e = anyhow::Error::from(e);
-        match removed {
-            Some(key) => e.context(quaid_learner::config::removed_key_advice(key)),
-            None => e,
-        }
-    })?;
+    let mut twin = TwinConfig::from_toml_str(&text, "[twin] section of the training configuration", std::env::current_dir()?).map_err(quaid_learner::config::removed_key_hint)?;
     twin.seed = config.seed;
     Ok(twin)
 }

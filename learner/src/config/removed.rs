@@ -9,17 +9,18 @@ const REMOVED_KEYS: [&str; 12] = [
 ];
 
 /// The removed key an "unknown field" error names, if it names one.
-pub fn removed_key(message: &str) -> Option<&'static str> {
+fn removed_key(message: &str) -> Option<&'static str> {
     REMOVED_KEYS.iter().copied().find(|k| message.contains(&format!("unknown field `{k}`")))
 }
 
 /// What to do about a removed key in a configuration.
-pub fn removed_key_advice(key: &str) -> String {
+fn removed_key_advice(key: &str) -> String {
     format!("`{key}` was removed (README \"Removed switches\"): delete its line, or run learner/scripts/drop-removed-keys.py on the file")
 }
 
-/// An unknown key that was removed says so, and how to drop it from a saved configuration.
-pub(super) fn removed_key_hint(e: toml::de::Error) -> anyhow::Error {
+/// An error naming a key that was removed says so, and how to drop it from a saved
+/// configuration (a training file's, or its `[twin]` section as the twin reads it).
+pub fn removed_key_hint<E: std::error::Error + Send + Sync + 'static>(e: E) -> anyhow::Error {
     match removed_key(&e.to_string()) {
         Some(key) => anyhow::Error::from(e).context(removed_key_advice(key)),
         None => e.into(),

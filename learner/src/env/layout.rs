@@ -110,10 +110,6 @@ impl Layout {
         self.act_dim
     }
 
-    pub fn mode(&self) -> ActionMode {
-        self.mode
-    }
-
     /// The left and right stride actions, in gait mode.
     pub fn stride_actions(&self) -> Option<[usize; 2]> {
         (self.mode == ActionMode::Gait).then_some(STRIDE_ACTIONS)

@@ -47,7 +47,8 @@ pub struct RobotEnv {
     /// Set to stop (Ctrl-C): the next step, reset or outage attempt ends with [`LearnerError::Stopped`].
     pub(super) stop: Option<Arc<AtomicBool>>,
     pub(super) clock: Instant,
-    /// Direct mode's free-running clock (the observation's `clock`), Hz: the gait's frequency.
+    /// The clock's frequency, Hz: the reference gait's (`[gait] frequency_hz`), free-running in
+    /// direct mode (the observation's `clock`).
     pub(super) clock_hz: f64,
 }
 
@@ -285,7 +286,7 @@ impl RobotEnv {
         // The clock advances by one control period of the robot's own clock (bounded, so that a
         // stall of the link does not jump the gait).
         let dt_s = self.state.last_dt_s.clamp(0.0, 0.2);
-        let hz = self.gait.as_ref().map_or(self.clock_hz, |g| g.params.frequency_hz);
+        let hz = self.clock_hz;
         self.state.phase = (self.state.phase + hz * dt_s).rem_euclid(1.0);
         self.state.targets = self.targets_from_filtered();
         let (inbound, outage) = self.exchange_through_outages()?;

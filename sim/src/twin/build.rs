@@ -108,7 +108,6 @@ impl Twin {
                     mocap: stream(seed, 3),
                     imu: stream(seed, 4),
                     range: stream(seed, 5),
-                    platform: stream(seed, 6),
                 },
                 servos,
                 pending: VecDeque::new(),
