@@ -10,11 +10,14 @@
 
 mod config;
 mod error;
+pub mod excite;
 pub mod gait;
 mod link;
 mod msg;
 #[cfg(feature = "mqtt")]
 pub mod mqtt;
+pub mod record;
+pub mod recording;
 pub mod wire;
 
 pub use config::{Envelope, JointCalibration, MassPart, RobotConfig, ServoSpec, SupplySpec, merge_toml, resolve_relative};

@@ -14,6 +14,7 @@ mod config;
 #[cfg(feature = "device")]
 pub mod device;
 mod error;
+pub mod fit;
 pub mod margin;
 mod mocap;
 pub mod protocol;

@@ -88,6 +88,18 @@ impl Servo {
         (self.setpoint_rad, self.setpoint_vel)
     }
 
+    /// [`Servo::advance_at`] over one step of `dt_s` in which a new target arrives a fraction
+    /// `at` (0..1) of the way through: the setpoint slews towards the old target until then and
+    /// towards the new one after; the rate returned is the step's mean.
+    pub fn advance_split(&mut self, dt_s: f32, supply_scale: f32, at: f32, target_rad: f32) -> (f32, f32) {
+        let start = self.setpoint_rad;
+        self.advance_at(at * dt_s, supply_scale);
+        self.set_target(target_rad);
+        let (end, _) = self.advance_at((1.0 - at) * dt_s, supply_scale);
+        self.setpoint_vel = (end - start) / dt_s;
+        (end, self.setpoint_vel)
+    }
+
     /// The position loop's torque at joint angle `q` and rate `qd`, bounded by the stall torque.
     pub fn torque_nm(&self, q: f32, qd: f32) -> f32 {
         self.torque_within_nm(q, qd, self.params.stall_torque_nm)

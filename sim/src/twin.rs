@@ -115,6 +115,8 @@ pub struct Twin {
     /// The last control period's servo loads and lowest supply voltage (for reports).
     loads: [ServoLoad; NUM_SERVOS],
     supply_v: f32,
+    /// The fit's predictor ([`Twin::set_mean_timing`]): not configuration, never in a snapshot.
+    mean_timing: bool,
 }
 
 /// The servo and mocap models, the command queue, every random stream and counter.
@@ -146,6 +148,15 @@ impl Twin {
 
     pub fn robot(&self) -> &RobotModel {
         &self.model
+    }
+
+    /// Predicts the mean of the command timing instead of drawing it: each command takes effect
+    /// exactly `latency + jitter / 2 + dt / 2` after it arrives (the mean delay of a random
+    /// jitter and of a command waiting for the next physics step), within a physics step if that
+    /// is where it falls. What `quaid fit` predicts with: a prediction of the mean, whose error
+    /// does not depend on how strongly a candidate twin reacts to the jitter's draws.
+    pub fn set_mean_timing(&mut self, on: bool) {
+        self.mean_timing = on;
     }
 
     /// Body height of the robot standing in its neutral pose with rigid servos, metres.

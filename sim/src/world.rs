@@ -164,6 +164,38 @@ impl RobotModel {
         Self::new(config, &text, &urdf_path.display().to_string(), &mesh_dir)
     }
 
+    /// The body link's mass, kg, and centre of mass in its frame, metres (the URDF's <inertial>).
+    pub fn body_inertial(&self) -> (f64, [f64; 3]) {
+        let link = self.body_link();
+        (link.inertial.mass.value, link.inertial.origin.xyz.0)
+    }
+
+    /// The same robot with its body link's mass (inertia in proportion) and centre of mass
+    /// replaced: what `quaid fit` fits. The mass budget is not checked again.
+    pub fn with_body_inertial(&self, mass_kg: f64, com_m: [f64; 3]) -> Self {
+        let mut model = self.clone();
+        let i = model.urdf.links.iter().position(|l| l.name == model.config.body_link).unwrap_or(0);
+        let inertial = &mut model.urdf.links[i].inertial;
+        let s = mass_kg / inertial.mass.value;
+        inertial.mass.value = mass_kg;
+        inertial.origin.xyz.0 = com_m;
+        let t = &mut inertial.inertia;
+        for v in [&mut t.ixx, &mut t.ixy, &mut t.ixz, &mut t.iyy, &mut t.iyz, &mut t.izz] {
+            *v *= s;
+        }
+        model
+    }
+
+    fn body_link(&self) -> &urdf_rs::Link {
+        // `new` checked that the body link is a link of the URDF.
+        self.urdf.links.iter().find(|l| l.name == self.config.body_link).unwrap_or(&self.urdf.links[0])
+    }
+
+    /// The robot's URDF as text (with any body edit), for writing a fitted robot.
+    pub fn urdf_text(&self) -> Result<String, SimError> {
+        urdf_rs::write_to_string(&self.urdf).map_err(|e| SimError::Urdf { origin: self.origin.clone(), message: format!("writing it back: {e}") })
+    }
+
     pub fn num_links(&self) -> usize {
         self.urdf.links.len()
     }

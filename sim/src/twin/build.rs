@@ -101,6 +101,7 @@ impl Twin {
             nominal_height_m,
             loads: [ServoLoad::default(); NUM_SERVOS],
             supply_v: rated_v,
+            mean_timing: false,
             state: TwinState {
                 streams: Streams {
                     command: stream(seed, 1),

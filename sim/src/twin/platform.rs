@@ -1,8 +1,11 @@
 //! The person at the platform: puts the robot back when it has left the platform, fallen, or
 //! is stuck (tilted, sunk or with a joint forced outside its travel), and records each time.
 
-use quaid_robot::{Intervention, InterventionKind};
+use quaid_robot::{Intervention, InterventionKind, NUM_SERVOS};
+
 use super::{Truth, Twin};
+use crate::SimError;
+use crate::servo::Servo;
 use crate::world::Placement;
 
 impl Twin {
@@ -62,6 +65,23 @@ impl Twin {
         };
         self.state.interventions.push(event.clone());
         vec![event]
+    }
+
+    /// Puts the robot down at (`x_m`, `y_m`) facing `yaw_rad`, at rest, its joints at `joints_rad`
+    /// (servo angles, before any trim error), every servo's controller holding the normalized
+    /// `targets`, nothing in flight: where `quaid fit` starts a prediction window, from what a
+    /// recording measured there.
+    pub fn put_down(&mut self, x_m: f32, y_m: f32, yaw_rad: f32, joints_rad: [f32; NUM_SERVOS], targets: [f32; NUM_SERVOS]) -> Result<(), SimError> {
+        let placement = Placement { x_m, y_m, yaw_rad, joints_rad: std::array::from_fn(|i| joints_rad[i] + self.trim_error_rad[i]) };
+        self.world = self.model.build(&self.config.physics, &self.build, &placement)?;
+        for (i, servo) in self.state.servos.iter_mut().enumerate() {
+            let target = crate::protocol::joint(&self.model.config.joints[i]).angle(targets[i]);
+            *servo = Servo::new(servo.params.clone(), target);
+        }
+        self.state.pending.clear();
+        self.state.last_scheduled_s = self.state.time_s;
+        (self.state.fallen_for_s, self.state.stuck_for_s) = (0.0, 0.0);
+        Ok(())
     }
 
     /// Tilted, sunk or with a joint forced far outside its calibrated travel (not yet fallen).

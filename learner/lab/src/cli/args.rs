@@ -55,6 +55,12 @@ pub enum Command {
         #[arg(long)]
         report: bool,
     },
+    /// Drive the robot (the twin, or the hardware through the same [link]) through the
+    /// excitation script and write a recording for `quaid fit`.
+    Record(RecordArgs),
+    /// Fit the twin's parameters to a recording: writes the fitted robot and twin, a report and
+    /// plots of measured against predicted.
+    Fit(FitArgs),
     /// Print a markdown table of finished runs, grouped by name without `-seedN` (mean ± sd).
     Summarize {
         /// Run directories.
@@ -227,4 +233,40 @@ pub enum Gait {
     /// The same gait as a crawl: one leg at a time, duty 0.75, at 1 Hz (at the trot's 1.5 Hz its
     /// quarter-cycle swing would ask 9.1 rad/s of servos rated 7.5).
     Crawl,
+}
+
+#[derive(clap::Args)]
+pub struct RecordArgs {
+    /// Training configuration TOML whose [link] picks the robot (default: the in-process twin)
+    /// and whose [twin] section is the twin's.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Excitation script TOML over the embedded robot/excite.toml (a file only needs what it changes).
+    #[arg(long)]
+    pub script: Option<PathBuf>,
+    /// The recording to write (JSON Lines). An existing file is never overwritten.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(clap::Args)]
+pub struct FitArgs {
+    /// The recording (`quaid record --out`).
+    #[arg(long)]
+    pub log: PathBuf,
+    /// Training configuration TOML whose [twin] section is the nominal twin (default: the embedded one).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Output folder (default: fit-<recording's name> beside the recording).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// The optimiser's budget, in replays of the recording.
+    #[arg(long, default_value_t = 1200)]
+    pub evals: usize,
+    /// Fit only these parameters (comma-separated names, as the report lists them).
+    #[arg(long, value_delimiter = ',')]
+    pub only: Vec<String>,
+    /// Print the report's numbers as JSON (before_error, after_error, params).
+    #[arg(long)]
+    pub json: bool,
 }

@@ -1,6 +1,7 @@
 //! The `quaid` commands, one module each (their arguments: [`args`]).
 
 pub mod args;
+mod fit;
 mod policy;
 mod runs;
 mod show;
@@ -39,6 +40,8 @@ pub fn dispatch(command: Command) -> Result<()> {
         }
         Command::Plot { run } => plot(&run),
         Command::Validate(args) => validate(args),
+        Command::Record(args) => fit::record(args),
+        Command::Fit(args) => fit::fit(args),
         Command::Experiment { config, quick, out, report } => experiment(&config, quick, out, report),
     }
 }

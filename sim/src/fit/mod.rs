@@ -1,0 +1,280 @@
+//! Fitting the twin to a robot (`quaid fit`): the twin's parameters ([`params::PARAMS`]) that
+//! make it predict a recording best, by replaying the recording's commands in it window by
+//! window ([`problem`]) and minimising the prediction error with CMA-ES (the `cmaes` crate).
+//!
+//! Each parameter's uncertainty is the Gauss–Newton estimate at the optimum, clustered by window
+//! (the residuals' Jacobian by central differences; errors within a window may be correlated); a
+//! parameter the recording pins to within its `resolution` (two standard errors) is called
+//! identifiable, any other "not identifiable from this recording".
+
+use std::time::Instant;
+
+use quaid_robot::recording::Recording;
+use serde::Serialize;
+
+use crate::{RobotModel, SimError, TwinConfig};
+
+pub mod params;
+pub mod problem;
+mod write;
+
+use params::PARAMS;
+use problem::{ErrorSums, Measured, SIGNALS, Window};
+pub use write::write_fitted;
+
+#[derive(Clone, Debug)]
+pub struct FitOptions {
+    /// The optimiser's budget, in replays of the fit windows.
+    pub max_evals: usize,
+    /// Every this-many-th window is held out of the fit (and the errors reported on them).
+    pub holdout_every: usize,
+    /// The predictor twin's seed (its command jitter's draws).
+    pub seed: u64,
+    /// Parameters to fit, by name (empty: every one the robot has).
+    pub only: Vec<String>,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        Self { max_evals: 1200, holdout_every: 4, seed: 7, only: Vec::new() }
+    }
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct FittedParam {
+    pub name: String,
+    pub unit: String,
+    pub key: String,
+    pub nominal: f64,
+    pub fitted: f64,
+    /// One standard error: relative (a fraction) for a scale parameter, in `unit` for an offset.
+    pub std_error: f64,
+    pub relative: bool,
+    pub identifiable: bool,
+}
+
+/// Errors per signal (RMS, in each signal's unit) and the objective they make.
+#[derive(Clone, Debug, Serialize)]
+pub struct SignalErrors {
+    pub rms: Vec<(String, String, f64)>,
+    pub objective: f64,
+}
+
+impl SignalErrors {
+    fn of(e: &ErrorSums) -> Self {
+        Self { rms: SIGNALS.iter().zip(e.rms()).map(|((n, u, _), r)| (n.to_string(), u.to_string(), r)).collect(), objective: e.objective() }
+    }
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct FitReport {
+    pub params: Vec<FittedParam>,
+    /// On the held-out windows: the nominal twin's errors and the fitted twin's.
+    pub before_error: SignalErrors,
+    pub after_error: SignalErrors,
+    /// On the windows fitted.
+    pub fit_before: f64,
+    pub fit_after: f64,
+    pub windows_fitted: usize,
+    pub windows_held_out: usize,
+    pub evaluations: usize,
+    pub seconds: f64,
+}
+
+/// A recording made ready to fit: its windows, the predictor twin, the parameters to fit.
+pub struct Fitter {
+    pub windows: Vec<Window>,
+    config: TwinConfig,
+    model: RobotModel,
+    /// Indices into PARAMS, and their nominal values.
+    active: Vec<usize>,
+    nominal: Vec<f64>,
+    options: FitOptions,
+}
+
+/// Progress of a fit, for the one who waits.
+pub struct Progress {
+    pub evaluations: usize,
+    pub best: f64,
+    pub seconds: f64,
+}
+
+impl Fitter {
+    /// Checks the recording against the twin of `config` and `model` (nominal) and cuts it
+    /// into windows.
+    pub fn new(rec: &Recording, config: &TwinConfig, model: &RobotModel, options: FitOptions) -> Result<Self, SimError> {
+        let windows = problem::windows(rec, config, model, options.holdout_every)?;
+        for name in &options.only {
+            if !PARAMS.iter().any(|p| p.name == name) {
+                let known: Vec<&str> = PARAMS.iter().map(|p| p.name).collect();
+                return Err(SimError::OutOfRange { field: "fit parameter".into(), value: format!("`{name}`"), expected: format!("one of: {}", known.join(", ")) });
+            }
+        }
+        let active: Vec<usize> =
+            (0..PARAMS.len()).filter(|&i| PARAMS[i].applies(config, model) && (options.only.is_empty() || options.only.iter().any(|n| n == PARAMS[i].name))).collect();
+        let nominal = active.iter().map(|&i| PARAMS[i].get(config, model)).collect();
+        Ok(Self { windows, config: problem::predictor_config(config, options.seed), model: model.clone(), active, nominal, options })
+    }
+
+    /// The twin at optimiser coordinates `x` (one per active parameter; 0 = nominal).
+    pub fn candidate(&self, x: &[f64]) -> (TwinConfig, RobotModel) {
+        let (mut config, mut model) = (self.config.clone(), self.model.clone());
+        for ((&i, &nominal), &xi) in self.active.iter().zip(&self.nominal).zip(x) {
+            PARAMS[i].set(&mut config, &mut model, PARAMS[i].value(nominal, xi));
+        }
+        (config, model)
+    }
+
+    fn selected(&self, held_out: bool) -> Vec<&Window> {
+        self.windows.iter().filter(|w| w.held_out == held_out).collect()
+    }
+
+    /// Predictions of the windows (the held-out ones, or the fitted ones) at `x`.
+    pub fn predict(&self, x: &[f64], held_out: bool) -> Result<(Vec<&Window>, Vec<Vec<Measured>>), SimError> {
+        let (config, model) = self.candidate(x);
+        let windows = self.selected(held_out);
+        let predicted = windows.iter().map(|w| problem::predict(w, &config, &model)).collect::<Result<_, _>>()?;
+        Ok((windows, predicted))
+    }
+
+    fn errors(&self, x: &[f64], held_out: bool) -> Result<ErrorSums, SimError> {
+        let (windows, predicted) = self.predict(x, held_out)?;
+        Ok(problem::total(&windows, &predicted))
+    }
+
+    /// The objective on the fitted windows (a candidate the twin refuses costs a large number).
+    fn objective(&self, x: &[f64]) -> f64 {
+        self.errors(x, false).map_or(1e6, |e| e.objective()).min(1e6)
+    }
+
+    /// Fits: CMA-ES from the nominal twin, then each parameter's uncertainty at the optimum.
+    pub fn run(&self, progress: &mut dyn FnMut(&Progress)) -> Result<(FitReport, Vec<f64>), SimError> {
+        let began = Instant::now();
+        let n = self.active.len();
+        let objective = |x: &cmaes::DVector<f64>| self.objective(x.as_slice());
+        let mut cma = cmaes::CMAESOptions::new(vec![0.0; n], 0.5)
+            .max_function_evals(self.options.max_evals)
+            .tol_fun(1e-4)
+            .seed(self.options.seed)
+            .build(objective)
+            .map_err(|e| SimError::OutOfRange { field: "fit options".into(), value: format!("{e:?}"), expected: "a valid CMA-ES set-up".into() })?;
+        loop {
+            let done = cma.next_parallel();
+            if let Some(best) = cma.overall_best_individual() {
+                progress(&Progress { evaluations: cma.function_evals(), best: best.value, seconds: began.elapsed().as_secs_f64() });
+            }
+            if done.is_some() {
+                break;
+            }
+        }
+        // CMA-ES samples around its mean and never the nominal itself: it stays if nothing beat it.
+        let zero = vec![0.0; n];
+        let best: Vec<f64> = match cma.overall_best_individual() {
+            Some(b) if b.value < self.objective(&zero) => b.point.as_slice().to_vec(),
+            _ => zero.clone(),
+        };
+        let evaluations = cma.function_evals();
+        let sigma = self.standard_errors(&best)?;
+        let params = self
+            .active
+            .iter()
+            .zip(&self.nominal)
+            .zip(best.iter().zip(&sigma))
+            .map(|((&i, &nominal), (&x, &s))| {
+                let p = &PARAMS[i];
+                let std_error = p.error_of(s);
+                FittedParam {
+                    name: p.name.into(),
+                    unit: p.unit.into(),
+                    key: p.key.into(),
+                    nominal,
+                    fitted: p.value(nominal, x),
+                    std_error,
+                    relative: matches!(p.map, params::Map::Scale { .. }),
+                    identifiable: std_error.is_finite() && 2.0 * std_error <= p.resolution,
+                }
+            })
+            .collect();
+        let report = FitReport {
+            params,
+            before_error: SignalErrors::of(&self.errors(&zero, true)?),
+            after_error: SignalErrors::of(&self.errors(&best, true)?),
+            fit_before: self.objective(&zero),
+            fit_after: self.objective(&best),
+            windows_fitted: self.selected(false).len(),
+            windows_held_out: self.selected(true).len(),
+            evaluations,
+            seconds: began.elapsed().as_secs_f64(),
+        };
+        Ok((report, best))
+    }
+
+    /// One standard error per coordinate at `x`, from the residuals' Jacobian by central
+    /// differences (a parameter that changes no residual has none: infinite).
+    fn standard_errors(&self, x: &[f64]) -> Result<Vec<f64>, SimError> {
+        const H: f64 = 0.1;
+        let n = x.len();
+        let residuals = |x: &[f64]| -> Result<Vec<f64>, SimError> {
+            let (windows, predicted) = self.predict(x, false)?;
+            let total = problem::total(&windows, &predicted);
+            Ok(problem::residuals(&windows, &predicted, &total))
+        };
+        let r0 = residuals(x)?;
+        let shifted: Vec<Result<(Vec<f64>, Vec<f64>), SimError>> = std::thread::scope(|s| {
+            let handles: Vec<_> = (0..n)
+                .map(|j| {
+                    let residuals = &residuals;
+                    s.spawn(move || {
+                        let mut up = x.to_vec();
+                        let mut down = x.to_vec();
+                        up[j] += H;
+                        down[j] -= H;
+                        Ok((residuals(&up)?, residuals(&down)?))
+                    })
+                })
+                .collect();
+            handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(SimError::Snapshot("a fit thread panicked".into())))).collect()
+        });
+        let mut jac = nalgebra::DMatrix::<f64>::zeros(r0.len(), n);
+        for (j, pair) in shifted.into_iter().enumerate() {
+            let (up, down) = pair?;
+            for k in 0..r0.len() {
+                jac[(k, j)] = (up[k] - down[k]) / (2.0 * H);
+            }
+        }
+        // Window-clustered (sandwich) covariance H⁻¹ (Σ_w g_w g_wᵀ) H⁻¹, g_w = J_wᵀ r_w: errors
+        // within a window are correlated in any way (the gait's contacts, the jitter's
+        // transients), windows are independent.
+        let informative: Vec<usize> = (0..n).filter(|&j| jac.column(j).norm() > 1e-9).collect();
+        let sub = jac.select_columns(&informative);
+        let mut meat = nalgebra::DMatrix::<f64>::zeros(informative.len(), informative.len());
+        let mut row = 0;
+        for w in self.selected(false) {
+            let len = w.rows.len() * problem::RESIDUALS_PER_ROW;
+            let g = sub.rows(row, len).transpose() * nalgebra::DVector::from_column_slice(&r0[row..row + len]);
+            meat += &g * g.transpose();
+            row += len;
+        }
+        let mut out = vec![f64::INFINITY; n];
+        if let Some(inverse) = (sub.transpose() * &sub).try_inverse() {
+            let cov = &inverse * meat * &inverse;
+            for (k, &j) in informative.iter().enumerate() {
+                let s = cov[(k, k)].max(0.0).sqrt();
+                out[j] = if s.is_finite() { s } else { f64::INFINITY };
+            }
+        }
+        Ok(out)
+    }
+}
+
+impl Fitter {
+    /// The fitted twin at `x` as a user runs it: the fitted values, with `nominal`'s seed,
+    /// measurement noise, sensors and domain randomization (the predictor has none).
+    pub fn fitted_twin(&self, x: &[f64], nominal: &TwinConfig) -> (TwinConfig, RobotModel) {
+        let (mut fitted, model) = self.candidate(x);
+        fitted.seed = nominal.seed;
+        fitted.servo_link.readback_noise_rad = nominal.servo_link.readback_noise_rad;
+        (fitted.mocap, fitted.imu, fitted.range, fitted.domain_rand) = (nominal.mocap.clone(), nominal.imu.clone(), nominal.range.clone(), nominal.domain_rand.clone());
+        (fitted, model)
+    }
+}

@@ -1,0 +1,331 @@
+//! A recording as a fitting problem: its checks, its prediction windows (one per segment of the
+//! script, each starting from the rest at its beginning, as measured: multiple shooting), and the
+//! replay of a window's commands in a twin, compared signal by signal with what was measured.
+
+use quaid_robot::recording::Recording;
+use quaid_robot::{InterventionKind, NUM_SERVOS};
+
+use crate::{RobotModel, SimError, Twin, TwinConfig};
+
+/// Control periods of rest averaged for a window's starting joint angles.
+const START_AVERAGE: usize = 5;
+/// A recording shorter than this cannot be fitted, seconds.
+pub const MIN_RECORDING_S: f64 = 20.0;
+
+/// The signals compared, and the scale each error is counted in: about the error a twin with
+/// the right parameters still makes (measured, smoothed: 0.0044 rad, 0.021 A, 0.0030 m,
+/// 0.016 rad, mostly the jitter's and the gait's contacts' doing), so that each signal weighs
+/// alike.
+pub const SIGNALS: [(&str, &str, f64); 4] = [
+    ("joint position", "rad", 0.005),
+    ("servo current", "A", 0.02),
+    ("body position", "m", 0.003),
+    ("body orientation", "rad", 0.015),
+];
+
+/// What was measured in one control period, in the units the errors are counted in.
+#[derive(Clone, Debug)]
+pub struct Measured {
+    pub targets: [f32; NUM_SERVOS],
+    /// Joint angles, radians.
+    pub joints_rad: [f32; NUM_SERVOS],
+    pub current_a: [f32; NUM_SERVOS],
+    /// Body position and orientation (roll, pitch, yaw) relative to the window's start; none
+    /// when mocap lost every frame of the period.
+    pub pose: Option<[f32; 6]>,
+}
+
+/// One prediction window: where it starts (measured) and what was measured after.
+#[derive(Clone, Debug)]
+pub struct Window {
+    pub segment: String,
+    /// Index of its first row in the recording.
+    pub first_row: usize,
+    pub start_xy_yaw: [f32; 3],
+    pub start_joints_rad: [f32; NUM_SERVOS],
+    pub start_targets: [f32; NUM_SERVOS],
+    pub rows: Vec<Measured>,
+    pub held_out: bool,
+}
+
+/// Squared errors summed per signal, with their counts.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ErrorSums {
+    pub sum_sq: [f64; 4],
+    pub count: [usize; 4],
+}
+
+impl ErrorSums {
+    /// Root mean square per signal, in its unit.
+    pub fn rms(&self) -> [f64; 4] {
+        std::array::from_fn(|s| if self.count[s] > 0 { (self.sum_sq[s] / self.count[s] as f64).sqrt() } else { 0.0 })
+    }
+
+    /// The objective: the sum over signals of (rms / scale)².
+    pub fn objective(&self) -> f64 {
+        self.rms().iter().zip(SIGNALS).map(|(r, (_, _, scale))| (r / scale).powi(2)).sum()
+    }
+
+    fn add(&mut self, other: &ErrorSums) {
+        for s in 0..4 {
+            self.sum_sq[s] += other.sum_sq[s];
+            self.count[s] += other.count[s];
+        }
+    }
+}
+
+/// Control periods each signal is averaged over (centred) before it is compared: the command
+/// timing's jitter moves each transient by up to a PWM frame, an error no twin predicts and
+/// that averaging removes, while what the parameters change (levels, sag, slew, phase) stays.
+/// Measured (20 Hz, the twin with its 20 ms jitter against its mean-timing predictor): the
+/// error floor of joint positions falls 0.0081 → 0.0044 rad and of currents 0.057 → 0.021 A from
+/// 1 to 5 periods, the errors of a nominal twin against a perturbed one less (0.022 → 0.015 rad).
+pub const SMOOTHING: usize = 5;
+
+/// Centred moving averages of every signal over `m` periods (poses over the frames present).
+fn smooth(rows: &mut [Measured], m: usize) {
+    if m <= 1 {
+        return;
+    }
+    let copy = rows.to_vec();
+    let h = m / 2;
+    for (k, row) in rows.iter_mut().enumerate() {
+        let near = &copy[k.saturating_sub(h)..(k + h + 1).min(copy.len())];
+        let n = near.len() as f32;
+        row.joints_rad = std::array::from_fn(|i| near.iter().map(|r| r.joints_rad[i]).sum::<f32>() / n);
+        row.current_a = std::array::from_fn(|i| near.iter().map(|r| r.current_a[i]).sum::<f32>() / n);
+        let poses: Vec<[f32; 6]> = near.iter().filter_map(|r| r.pose).collect();
+        if row.pose.is_some() && !poses.is_empty() {
+            row.pose = Some(std::array::from_fn(|i| poses.iter().map(|p| p[i]).sum::<f32>() / poses.len() as f32));
+        }
+    }
+}
+
+/// Body position and orientation (roll, pitch, yaw) of a mocap frame.
+fn pose6(position: [f32; 3], q: [f32; 4]) -> [f32; 6] {
+    let [w, x, y, z] = q;
+    let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
+    let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
+    let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+    [position[0], position[1], position[2], roll, pitch, yaw]
+}
+
+fn relative(p: [f32; 6], start: [f32; 6]) -> [f32; 6] {
+    let wrap = |a: f32| (a + std::f32::consts::PI).rem_euclid(2.0 * std::f32::consts::PI) - std::f32::consts::PI;
+    std::array::from_fn(|i| if i < 3 { p[i] - start[i] } else { wrap(p[i] - start[i]) })
+}
+
+/// Cuts a recording into windows, after checking that it can be fitted with this robot: the
+/// same joints, the twin's control period, long enough, without gaps, falls or interventions.
+/// Every `holdout_every`-th window (counting from the second) is held out of the fit.
+pub fn windows(rec: &Recording, config: &TwinConfig, model: &RobotModel, holdout_every: usize) -> Result<Vec<Window>, SimError> {
+    let bad = |message: String| SimError::Parse { origin: "the recording".into(), message };
+    let h = &rec.header;
+    let joints: Vec<&str> = model.config.joints.iter().map(|j| j.name.as_str()).collect();
+    if h.joints != joints {
+        return Err(bad(format!(
+            "it was recorded from robot `{}` with joints [{}]; the twin's robot `{}` has [{}]: the wrong robot description",
+            h.robot,
+            h.joints.join(", "),
+            model.config.name,
+            joints.join(", ")
+        )));
+    }
+    let period = f64::from(config.physics.control_period_s);
+    if (h.control_period_s - period).abs() > 1e-6 {
+        return Err(bad(format!("its control period is {} s, the twin's {period} s (physics.control_period_s)", h.control_period_s)));
+    }
+    let seconds = rec.rows.len() as f64 * period;
+    if seconds < MIN_RECORDING_S {
+        return Err(bad(format!("too short: {seconds:.1} s ({} control periods); a fit needs at least {MIN_RECORDING_S} s", rec.rows.len())));
+    }
+    let fall_tilt = config.platform.fall_tilt_deg.to_radians();
+    for (k, pair) in rec.rows.windows(2).enumerate() {
+        let (a, b) = (&pair[0].telemetry, &pair[1].telemetry);
+        let dt = b.t_us as f64 * 1e-6 - a.t_us as f64 * 1e-6;
+        if b.seq != a.seq + 1 || dt > 2.5 * period || dt <= 0.0 {
+            return Err(bad(format!(
+                "a gap after row {} (t = {:.2} s): telemetry {} → {} over {:.0} ms (control period {:.0} ms)",
+                k + 1,
+                a.t_us as f64 * 1e-6,
+                a.seq,
+                b.seq,
+                dt * 1e3,
+                period * 1e3
+            )));
+        }
+    }
+    for (k, row) in rec.rows.iter().enumerate() {
+        let t = row.telemetry.t_us as f64 * 1e-6;
+        if let Some(e) = row.events.first() {
+            let what = if e.kind == InterventionKind::Fell { "the robot fell" } else { "the robot was picked up and put back" };
+            return Err(bad(format!("{what} at row {} (t = {t:.2} s, {:?}): re-record without it", k + 1, e.kind)));
+        }
+        if let Some(m) = &row.mocap {
+            let [_, x, y, _] = m.quat_wxyz;
+            let tilt = (1.0 - 2.0 * (x * x + y * y)).clamp(-1.0, 1.0).acos();
+            if tilt > fall_tilt {
+                return Err(bad(format!("the robot fell at row {} (t = {t:.2} s): tilted {:.0}°", k + 1, tilt.to_degrees())));
+            }
+        }
+    }
+    let calib = &model.config.joints;
+    let angles = |u: &[f32; NUM_SERVOS]| -> [f32; NUM_SERVOS] { std::array::from_fn(|i| crate::protocol::joint(&calib[i]).angle(u[i])) };
+    let mut out = Vec::new();
+    let mut start = 0;
+    while start < rec.rows.len() {
+        let segment = rec.rows[start].segment;
+        let end = start + rec.rows[start..].iter().take_while(|r| r.segment == segment).count();
+        let rest = h.segments[segment].rest_steps;
+        let first = start + rest / 2;
+        if first < START_AVERAGE || first >= end || rest / 2 < 1 {
+            start = end;
+            continue;
+        }
+        let before = &rec.rows[first - START_AVERAGE..first];
+        let mean = |f: &dyn Fn(&quaid_robot::recording::Row) -> [f32; NUM_SERVOS]| -> [f32; NUM_SERVOS] {
+            std::array::from_fn(|i| before.iter().map(|r| f(r)[i]).sum::<f32>() / START_AVERAGE as f32)
+        };
+        // The mean of the rest's last frames (their noise would otherwise offset the window).
+        let frames: Vec<[f32; 6]> = before.iter().filter_map(|r| r.mocap.map(|m| pose6(m.position_m, m.quat_wxyz))).collect();
+        if frames.is_empty() {
+            start = end;
+            continue;
+        }
+        let start_pose: [f32; 6] = std::array::from_fn(|i| {
+            let n = frames.len() as f32;
+            if i < 3 { frames.iter().map(|f| f[i]).sum::<f32>() / n } else { frames.iter().map(|f| f[i].sin()).sum::<f32>().atan2(frames.iter().map(|f| f[i].cos()).sum::<f32>()) }
+        });
+        let mut rows: Vec<Measured> = rec.rows[first..end]
+            .iter()
+            .map(|r| Measured {
+                targets: r.cmd.targets,
+                joints_rad: angles(&r.telemetry.positions),
+                current_a: r.telemetry.current_a,
+                pose: r.mocap.map(|m| relative(pose6(m.position_m, m.quat_wxyz), start_pose)),
+            })
+            .collect();
+        smooth(&mut rows, SMOOTHING);
+        let index = out.len();
+        out.push(Window {
+            segment: h.segments[segment].name.clone(),
+            first_row: first,
+            start_xy_yaw: [start_pose[0], start_pose[1], start_pose[5]],
+            start_joints_rad: mean(&|r| angles(&r.telemetry.positions)),
+            start_targets: before[START_AVERAGE - 1].cmd.targets,
+            rows,
+            held_out: holdout_every > 0 && index % holdout_every == 1,
+        });
+        start = end;
+    }
+    if out.iter().filter(|w| !w.held_out).count() < 2 || out.iter().all(|w| !w.held_out) {
+        return Err(bad(format!("only {} window(s) start from rest: a fit needs segments that begin standing still (the excitation script's rest_s)", out.len())));
+    }
+    Ok(out)
+}
+
+/// The twin a fit predicts with: `config` with the measurement noise off and no domain
+/// randomization (a prediction is of the mean; its commands' timing too: [`Twin::set_mean_timing`]).
+pub fn predictor_config(config: &TwinConfig, seed: u64) -> TwinConfig {
+    let mut c = config.clone();
+    c.seed = seed;
+    c.domain_rand.enabled = false;
+    c.servo_link.readback_noise_rad = 0.0;
+    c.mocap.position_noise_m = 0.0;
+    c.mocap.orientation_noise_rad = 0.0;
+    c.mocap.dropout_probability = 0.0;
+    c.imu.enabled = false;
+    c.range.enabled = false;
+    c
+}
+
+/// Replays `window` in a twin of `config` and `model`: each row's prediction, in the order and
+/// units of [`Measured`] (`targets` as sent).
+pub fn predict(window: &Window, config: &TwinConfig, model: &RobotModel) -> Result<Vec<Measured>, SimError> {
+    let mut twin = Twin::new(config.clone(), model.clone())?;
+    twin.set_mean_timing(true);
+    let [x, y, yaw] = window.start_xy_yaw;
+    twin.put_down(x, y, yaw, window.start_joints_rad, window.start_targets)?;
+    let calib = &model.config.joints;
+    // The twin's own mocap is noiseless: its pose relative to the twin's first frame.
+    let start = {
+        let t = twin.truth();
+        pose6(t.position_m, t.quat_wxyz)
+    };
+    let mut last_pose = None;
+    let mut out = Vec::with_capacity(window.rows.len());
+    for (k, row) in window.rows.iter().enumerate() {
+        twin.command(&quaid_robot::ServoCommand { seq: k as u64 + 1, t_us: 0, targets: row.targets })?;
+        let step = twin.advance();
+        if let Some(m) = step.mocap.last() {
+            last_pose = Some(relative(pose6(m.position_m, m.quat_wxyz), start));
+        }
+        out.push(Measured {
+            targets: row.targets,
+            joints_rad: std::array::from_fn(|i| crate::protocol::joint(&calib[i]).angle(step.telemetry.positions[i])),
+            current_a: step.telemetry.current_a,
+            pose: last_pose,
+        });
+    }
+    smooth(&mut out, SMOOTHING);
+    Ok(out)
+}
+
+/// The errors of a prediction against what was measured, per signal.
+pub fn errors(window: &Window, predicted: &[Measured]) -> ErrorSums {
+    let mut e = ErrorSums::default();
+    for (m, p) in window.rows.iter().zip(predicted) {
+        for i in 0..NUM_SERVOS {
+            e.sum_sq[0] += f64::from(p.joints_rad[i] - m.joints_rad[i]).powi(2);
+            e.sum_sq[1] += f64::from(p.current_a[i] - m.current_a[i]).powi(2);
+        }
+        e.count[0] += NUM_SERVOS;
+        e.count[1] += NUM_SERVOS;
+        if let (Some(mp), Some(pp)) = (m.pose, p.pose) {
+            for j in 0..3 {
+                e.sum_sq[2] += f64::from(pp[j] - mp[j]).powi(2);
+                e.sum_sq[3] += f64::from(pp[j + 3] - mp[j + 3]).powi(2);
+            }
+            e.count[2] += 3;
+            e.count[3] += 3;
+        }
+    }
+    e
+}
+
+/// Residuals per control period in [`residuals`]: position and current of each servo, then
+/// the pose's six.
+pub const RESIDUALS_PER_ROW: usize = 2 * NUM_SERVOS + 6;
+
+/// Residuals normalized so that their squares sum to [`ErrorSums::objective`] over the same
+/// windows (for the fit's uncertainty), in a fixed order.
+pub fn residuals(windows: &[&Window], predicted: &[Vec<Measured>], total: &ErrorSums) -> Vec<f64> {
+    let weight: [f64; 4] = std::array::from_fn(|s| 1.0 / (SIGNALS[s].2 * (total.count[s].max(1) as f64).sqrt()));
+    let mut r = Vec::new();
+    for (w, pred) in windows.iter().zip(predicted) {
+        for (m, p) in w.rows.iter().zip(pred) {
+            for i in 0..NUM_SERVOS {
+                r.push(f64::from(p.joints_rad[i] - m.joints_rad[i]) * weight[0]);
+                r.push(f64::from(p.current_a[i] - m.current_a[i]) * weight[1]);
+            }
+            if let (Some(mp), Some(pp)) = (m.pose, p.pose) {
+                for j in 0..3 {
+                    r.push(f64::from(pp[j] - mp[j]) * weight[2]);
+                    r.push(f64::from(pp[j + 3] - mp[j + 3]) * weight[3]);
+                }
+            } else {
+                r.extend([0.0; 6]);
+            }
+        }
+    }
+    r
+}
+
+/// Sums of errors over `windows` for one candidate.
+pub fn total(windows: &[&Window], predicted: &[Vec<Measured>]) -> ErrorSums {
+    let mut t = ErrorSums::default();
+    for (w, p) in windows.iter().zip(predicted) {
+        t.add(&errors(w, p));
+    }
+    t
+}

@@ -1,0 +1,102 @@
+//! `quaid record`'s loop and `quaid fit` on the twin: a recording that reads back, its stops, the
+//! recordings a fit refuses (each named), and a fit that moves a nominal twin towards a
+//! perturbed one it was recorded from.
+
+use std::time::Duration;
+
+use quaid_robot::excite::ExcitationConfig;
+use quaid_robot::recording::{Header, Recording, SegmentInfo};
+use quaid_robot::{Intervention, InterventionKind};
+use quaid_sim::fit::params::PARAMS;
+use quaid_sim::fit::{FitOptions, Fitter};
+use quaid_sim::{Twin, TwinConfig};
+
+/// A short script (≈ 45 s): steps, short chirps and shifts, two gait bouts.
+fn short_script() -> ExcitationConfig {
+    let text = "[steps]\nhold_s = 0.4\n[chirp]\nduration_s = 2.0\n[shift]\ncycles = 1\n[gait]\nbouts = 2\nbout_s = 3.0\n";
+    ExcitationConfig::from_toml_str(text, "test").unwrap()
+}
+
+/// Records `script` from a twin of `config` (with `perturb` applied: (parameter, factor)) into memory.
+fn record(config: &TwinConfig, perturb: &[(&str, f64)], script: &ExcitationConfig) -> (Vec<u8>, quaid_robot::record::RecordSummary) {
+    let (mut c, mut m) = (config.clone(), config.robot_model().unwrap());
+    for (name, factor) in perturb {
+        let p = PARAMS.iter().find(|p| p.name == *name).unwrap();
+        let v = p.get(&c, &m) * factor;
+        p.set(&mut c, &mut m, v);
+    }
+    let mut twin = Twin::new(c, m.clone()).unwrap();
+    let plan = script.plan(&m.config, 0.05).unwrap();
+    let header = Header::new(&m.config, 0.05, "twin", plan.iter().map(|s| SegmentInfo { name: s.name.clone(), rest_steps: s.rest_steps }).collect());
+    let mut buf = Vec::new();
+    let summary = quaid_robot::record::record(&mut twin, &plan, &header, &mut buf, script.tilt_limit_deg, Duration::from_secs(1), &|| false, &mut |_, _| {}).unwrap();
+    (buf, summary)
+}
+
+fn fit_error(rec: &Recording, config: &TwinConfig) -> String {
+    let model = config.robot_model().unwrap();
+    match Fitter::new(rec, config, &model, FitOptions::default()) {
+        Ok(_) => panic!("the recording was accepted"),
+        Err(e) => e.to_string(),
+    }
+}
+
+#[test]
+fn a_recording_reads_back_and_a_fit_refuses_what_it_cannot_fit() {
+    let config = TwinConfig::default();
+    let script = short_script();
+    let (bytes, summary) = record(&config, &[], &script);
+    assert_eq!(summary.stopped, None);
+    let rec = Recording::parse(&bytes[..], "mem").unwrap();
+    let planned: usize = script.plan(&config.robot_model().unwrap().config, 0.05).unwrap().iter().map(|s| s.targets.len()).sum();
+    assert_eq!(rec.rows.len(), planned);
+    assert_eq!(rec.footer.as_ref().map(|f| f.rows), Some(planned));
+    assert!(rec.rows.iter().all(|r| r.telemetry.last_cmd_seq + 2 >= r.cmd.seq), "commands applied in lockstep");
+    Fitter::new(&rec, &config, &config.robot_model().unwrap(), FitOptions::default()).unwrap();
+
+    let mut wrong = rec.clone();
+    wrong.header.joints.swap(0, 1);
+    assert!(fit_error(&wrong, &config).contains("the wrong robot description"));
+    let mut short = rec.clone();
+    short.rows.truncate(200);
+    assert!(fit_error(&short, &config).contains("too short: 10.0 s"));
+    let mut gap = rec.clone();
+    gap.rows.remove(300);
+    assert!(fit_error(&gap, &config).contains("a gap after row 300"), "{}", fit_error(&gap, &config));
+    let mut fell = rec.clone();
+    fell.rows[400].events.push(Intervention { seq: 1, t_us: 0, kind: InterventionKind::Fell, position_m: [0.0; 2], placed_at_m: [0.0; 2] });
+    assert!(fit_error(&fell, &config).contains("the robot fell at row 401"));
+    let mut period = config.clone();
+    period.physics.control_period_s = 0.04;
+    assert!(fit_error(&rec, &period).contains("control period"));
+}
+
+#[test]
+fn a_recording_stops_at_the_tilt_limit_and_keeps_what_it_recorded() {
+    let mut script = short_script();
+    script.tilt_limit_deg = 1.0; // a step of a hip tilts the body by more
+    let (bytes, summary) = record(&TwinConfig::default(), &[], &script);
+    let why = summary.stopped.expect("stopped");
+    assert!(why.contains("tilted") && why.contains("in segment `step"), "{why}");
+    let rec = Recording::parse(&bytes[..], "mem").unwrap();
+    assert_eq!(rec.rows.len(), summary.rows);
+    assert_eq!(rec.footer.and_then(|f| f.stopped), Some(why));
+}
+
+#[test]
+fn a_fit_moves_the_nominal_twin_towards_the_one_recorded() {
+    let config = TwinConfig::default();
+    let mut noisy = config.clone();
+    noisy.seed = 41;
+    let (bytes, _) = record(&noisy, &[("stall torque", 1.25), ("body mass", 1.2)], &short_script());
+    let rec = Recording::parse(&bytes[..], "mem").unwrap();
+    let model = config.robot_model().unwrap();
+    let only = vec!["stall torque".to_string(), "body mass".to_string()];
+    let fitter = Fitter::new(&rec, &config, &model, FitOptions { max_evals: 60, holdout_every: 3, only, ..FitOptions::default() }).unwrap();
+    let (report, _) = fitter.run(&mut |_| {}).unwrap();
+    assert!(report.fit_after < report.fit_before, "{report:?}");
+    assert!(report.after_error.objective < report.before_error.objective, "held out: {report:?}");
+    for p in &report.params {
+        assert!(p.fitted > p.nominal, "{} should grow: {p:?}", p.name);
+    }
+}
