@@ -42,6 +42,8 @@ pub struct Chirp {
     pub from_hz: f64,
     pub to_hz: f64,
     pub duration_s: f64,
+    /// The sweep cut into this many segments (each from rest), its band shared out.
+    pub parts: u32,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -50,6 +52,8 @@ pub struct Shift {
     pub amplitude: f32,
     pub frequency_hz: f64,
     pub cycles: u32,
+    /// Segments of each pattern.
+    pub repeats: u32,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -137,19 +141,26 @@ impl ExcitationConfig {
             });
         }
         let c = &self.chirp;
+        let parts = c.parts.max(1);
+        let part_s = c.duration_s / f64::from(parts);
         for leg in 0..4 {
-            segment(format!("chirp {}", crate::LEG_NAMES[leg]), steps(c.duration_s), &|t| {
-                // Phase of a linear chirp: 2π (f0 t + (f1 − f0) t² / 2T).
-                let phase = 2.0 * PI * (c.from_hz * t + (c.to_hz - c.from_hz) * t * t / (2.0 * c.duration_s));
-                let mut u = [0.0; NUM_SERVOS];
-                u[2 * leg] = c.amplitude * phase.sin() as f32;
-                u[2 * leg + 1] = c.amplitude * (phase - PI / 2.0).sin() as f32;
-                u
-            });
+            for p in 0..parts {
+                let band = |k: u32| c.from_hz + (c.to_hz - c.from_hz) * f64::from(k) / f64::from(parts);
+                let (f0, f1) = (band(p), band(p + 1));
+                let name = if parts > 1 { format!("chirp {} {}/{parts}", crate::LEG_NAMES[leg], p + 1) } else { format!("chirp {}", crate::LEG_NAMES[leg]) };
+                segment(name, steps(part_s), &|t| {
+                    // Phase of a linear chirp: 2π (f0 t + (f1 − f0) t² / 2T).
+                    let phase = 2.0 * PI * (f0 * t + (f1 - f0) * t * t / (2.0 * part_s));
+                    let mut u = [0.0; NUM_SERVOS];
+                    u[2 * leg] = c.amplitude * phase.sin() as f32;
+                    u[2 * leg + 1] = c.amplitude * (phase - PI / 2.0).sin() as f32;
+                    u
+                });
+            }
         }
         let s = &self.shift;
         let patterns: [(&str, [f32; 4]); 3] = [("crouch", [1.0; 4]), ("pitch", [1.0, 1.0, -1.0, -1.0]), ("roll", [1.0, -1.0, 1.0, -1.0])];
-        for (name, sign) in patterns {
+        for (name, sign) in patterns.iter().flat_map(|p| std::iter::repeat_n(*p, s.repeats.max(1) as usize)) {
             segment(format!("shift {name}"), steps(f64::from(s.cycles) / s.frequency_hz), &|t| {
                 let w = s.amplitude * (2.0 * PI * s.frequency_hz * t).sin() as f32;
                 let mut u = [0.0; NUM_SERVOS];
@@ -167,10 +178,11 @@ impl ExcitationConfig {
             for bout in 0..g.bouts {
                 // Forwards and back again, bout by bout, so the robot stays where it began.
                 let direction = if bout % 2 == 0 { 1.0 } else { -1.0 };
+                // The stride and the lift come in over the first quarter of the bout.
+                let ramp = |t: f64| (4.0 * t / g.bout_s).min(1.0);
                 segment(format!("gait {}", bout + 1), steps(g.bout_s), &|t| {
-                    let scale = direction * g.stride_scale * t.min(1.0);
-                    // The first second also brings the lift in, from the standing pose.
-                    let blend = t.min(1.0) as f32;
+                    let scale = direction * g.stride_scale * ramp(t);
+                    let blend = ramp(t) as f32;
                     gait.targets(t * g.frequency_hz, [scale, scale]).map(|u| u * blend)
                 });
             }
@@ -193,7 +205,7 @@ mod tests {
     fn the_default_plan_is_bounded_and_starts_every_segment_at_rest() {
         let config = ExcitationConfig::default();
         let plan = config.plan(&RobotConfig::builtin(), 0.05).unwrap();
-        assert_eq!(plan.len(), 8 + 4 + 3 + 6);
+        assert_eq!(plan.len(), 8 + 4 * 4 + 3 * 2 + 10);
         let total: usize = plan.iter().map(|s| s.targets.len()).sum();
         assert!((100.0..140.0).contains(&(total as f64 * 0.05)), "{total} steps");
         for s in &plan {

@@ -2,7 +2,9 @@
 //! perturbed by known amounts (noise on), the nominal twin fitted to it, each parameter against
 //! the truth, and the objective at the truth itself (what noise alone leaves).
 //!
-//!     cargo run --release -p quaid-sim --example fit_recovery -- [EVALS]
+//!     cargo run --release -p quaid-sim --example fit_recovery -- [EVALS] [DIR]
+//!
+//! With DIR it only writes the perturbed twin there (twin.toml, robot.toml, robot.urdf).
 use quaid_robot::excite::ExcitationConfig;
 use quaid_robot::recording::{Header, Recording, SegmentInfo};
 use quaid_sim::fit::params::PARAMS;
@@ -23,6 +25,12 @@ fn main() {
         p.set(&mut pc, &mut pm, v);
     }
     pc.servo_link.latency_s += 0.02;
+    if let Some(dir) = args.get(2) {
+        // The perturbed twin on disk (for `quaid record` and `quaid eval` against it).
+        let path = quaid_sim::fit::write_fitted(std::path::Path::new(dir), &pc, &pm, &model, "nothing: a known perturbation of the nominal twin").unwrap();
+        println!("the perturbed twin: {}", path.display());
+        return;
+    }
     let mut twin = Twin::new(pc.clone(), pm.clone()).unwrap();
     let excite = ExcitationConfig::default();
     let plan = excite.plan(&model.config, 0.05).unwrap();
@@ -48,7 +56,7 @@ fn main() {
     let (report, _x) = fitter.run(&mut |p| if p.evaluations >= last + 50 { last = p.evaluations; eprintln!("evals {} best {:.4} {:.0}s", p.evaluations, p.best, p.seconds) }).unwrap();
     for (p, def) in report.params.iter().zip(&PARAMS) {
         let truth = def.get(&pc, &pm);
-        println!("{:28} nominal {:9.5} truth {:9.5} fitted {:9.5} se {:7.4} identifiable {}", p.name, p.nominal, truth, p.fitted, p.std_error, p.identifiable);
+        println!("{:28} nominal {:9.5} truth {:9.5} fitted {:9.5} ({:+5.1} %) se {:7.4} identifiable {}", p.name, p.nominal, truth, p.fitted, 100.0 * (p.fitted / truth - 1.0), p.std_error, p.identifiable);
     }
     println!("held-out before {:?}\nafter {:?}\nfit {:.3} -> {:.3}; {} evals {:.0}s", report.before_error, report.after_error, report.fit_before, report.fit_after, report.evaluations, report.seconds);
 }

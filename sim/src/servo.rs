@@ -88,15 +88,32 @@ impl Servo {
         (self.setpoint_rad, self.setpoint_vel)
     }
 
-    /// [`Servo::advance_at`] over one step of `dt_s` in which a new target arrives a fraction
-    /// `at` (0..1) of the way through: the setpoint slews towards the old target until then and
-    /// towards the new one after; the rate returned is the step's mean.
-    pub fn advance_split(&mut self, dt_s: f32, supply_scale: f32, at: f32, target_rad: f32) -> (f32, f32) {
+    /// [`Servo::advance_at`] with its setpoint rate made continuous in when things happen within
+    /// the step (for the fit's predictor, [`crate::Twin::set_mean_timing`]); `new` is a target
+    /// arriving a fraction `at` (0..1) into the step. `advance_at` gives the rated speed in a
+    /// step the setpoint slews through and 0 in the one it reaches its target in: its rate for a
+    /// step jumps by ω0 as a slew's end (or a command's arrival) crosses the step's boundary,
+    /// and the loop's damping with it (measured: 0.2 ms more latency took the fit's objective
+    /// from 5.4 to 27). Here the rate is the same law, weighted: slewing through the step's end,
+    /// by the part of the step after the command (1 − at); reaching the target, by a ramp from 0
+    /// to 1 over the last tenth of a full step's slew. Where nothing is near a boundary it is
+    /// `advance_at`'s rate exactly.
+    pub fn advance_smooth(&mut self, dt_s: f32, supply_scale: f32, new: Option<(f32, f32)>) -> (f32, f32) {
+        let mut at = 0.0;
+        if let Some((a, target_rad)) = new {
+            at = a;
+            self.advance_at(a * dt_s, supply_scale);
+            self.set_target(target_rad);
+        }
         let start = self.setpoint_rad;
-        self.advance_at(at * dt_s, supply_scale);
-        self.set_target(target_rad);
-        let (end, _) = self.advance_at((1.0 - at) * dt_s, supply_scale);
-        self.setpoint_vel = (end - start) / dt_s;
+        let (end, rate) = self.advance_at((1.0 - at) * dt_s, supply_scale);
+        let speed = self.params.speed_rad_s * supply_scale;
+        self.setpoint_vel = if rate != 0.0 {
+            rate * (1.0 - at)
+        } else {
+            let reached = (end - start).abs() / (speed * dt_s);
+            (end - start).signum() * speed * ((reached - 0.9) / 0.1).clamp(0.0, 1.0)
+        };
         (end, self.setpoint_vel)
     }
 

@@ -153,8 +153,10 @@ impl Twin {
     /// Predicts the mean of the command timing instead of drawing it: each command takes effect
     /// exactly `latency + jitter / 2 + dt / 2` after it arrives (the mean delay of a random
     /// jitter and of a command waiting for the next physics step), within a physics step if that
-    /// is where it falls. What `quaid fit` predicts with: a prediction of the mean, whose error
-    /// does not depend on how strongly a candidate twin reacts to the jitter's draws.
+    /// is where it falls, each servo's setpoint rate made continuous in that timing
+    /// ([`crate::servo::Servo::advance_smooth`]). What `quaid fit` predicts with: a prediction of
+    /// the mean, continuous in every parameter, whose error does not depend on how strongly a
+    /// candidate twin reacts to the jitter's draws.
     pub fn set_mean_timing(&mut self, on: bool) {
         self.mean_timing = on;
     }

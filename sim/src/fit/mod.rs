@@ -5,7 +5,9 @@
 //! Each parameter's uncertainty is the Gauss–Newton estimate at the optimum, clustered by window
 //! (the residuals' Jacobian by central differences; errors within a window may be correlated); a
 //! parameter the recording pins to within its `resolution` (two standard errors) is called
-//! identifiable, any other "not identifiable from this recording".
+//! identifiable, any other "not identifiable from this recording". The estimate is local and
+//! sees no bias: a predictor that differs from the robot can pin a wrong value (measured on a
+//! known answer: README "Bringing up your robot").
 
 use std::time::Instant;
 
@@ -147,13 +149,13 @@ impl Fitter {
         self.errors(x, false).map_or(1e6, |e| e.objective()).min(1e6)
     }
 
-    /// Fits: CMA-ES from the nominal twin, then each parameter's uncertainty at the optimum.
-    pub fn run(&self, progress: &mut dyn FnMut(&Progress)) -> Result<(FitReport, Vec<f64>), SimError> {
-        let began = Instant::now();
-        let n = self.active.len();
+    /// CMA-ES from `start` with step `sigma` over `evals` replays; the best point and the
+    /// replays made. `start` itself stays the answer if nothing sampled beats it (CMA-ES samples
+    /// around its mean and never the mean itself).
+    fn minimise(&self, start: &[f64], sigma: f64, evals: usize, began: Instant, progress: &mut dyn FnMut(&Progress)) -> Result<(Vec<f64>, usize), SimError> {
         let objective = |x: &cmaes::DVector<f64>| self.objective(x.as_slice());
-        let mut cma = cmaes::CMAESOptions::new(vec![0.0; n], 0.5)
-            .max_function_evals(self.options.max_evals)
+        let mut cma = cmaes::CMAESOptions::new(start.to_vec(), sigma)
+            .max_function_evals(evals)
             .tol_fun(1e-4)
             .seed(self.options.seed)
             .build(objective)
@@ -167,28 +169,31 @@ impl Fitter {
                 break;
             }
         }
-        // CMA-ES samples around its mean and never the nominal itself: it stays if nothing beat it.
-        let zero = vec![0.0; n];
-        let best: Vec<f64> = match cma.overall_best_individual() {
-            Some(b) if b.value < self.objective(&zero) => b.point.as_slice().to_vec(),
-            _ => zero.clone(),
+        let best = match cma.overall_best_individual() {
+            Some(b) if b.value < self.objective(start) => b.point.as_slice().to_vec(),
+            _ => start.to_vec(),
         };
-        let evaluations = cma.function_evals();
+        Ok((best, cma.function_evals()))
+    }
+
+    /// Fits: CMA-ES from the nominal twin, then each parameter's uncertainty at the optimum.
+    pub fn run(&self, progress: &mut dyn FnMut(&Progress)) -> Result<(FitReport, Vec<f64>), SimError> {
+        let began = Instant::now();
+        let n = self.active.len();
+        let zero = vec![0.0; n];
+        let (best, evaluations) = self.minimise(&zero, 0.5, self.options.max_evals, began, progress)?;
         let sigma = self.standard_errors(&best)?;
-        let params = self
-            .active
-            .iter()
-            .zip(&self.nominal)
-            .zip(best.iter().zip(&sigma))
-            .map(|((&i, &nominal), (&x, &s))| {
+        let params = (0..n)
+            .map(|k| {
+                let (i, nominal) = (self.active[k], self.nominal[k]);
                 let p = &PARAMS[i];
-                let std_error = p.error_of(s);
+                let std_error = p.error_of(sigma[k]);
                 FittedParam {
                     name: p.name.into(),
                     unit: p.unit.into(),
                     key: p.key.into(),
                     nominal,
-                    fitted: p.value(nominal, x),
+                    fitted: p.value(nominal, best[k]),
                     std_error,
                     relative: matches!(p.map, params::Map::Scale { .. }),
                     identifiable: std_error.is_finite() && 2.0 * std_error <= p.resolution,
@@ -212,7 +217,10 @@ impl Fitter {
     /// One standard error per coordinate at `x`, from the residuals' Jacobian by central
     /// differences (a parameter that changes no residual has none: infinite).
     fn standard_errors(&self, x: &[f64]) -> Result<Vec<f64>, SimError> {
-        const H: f64 = 0.1;
+        self.standard_errors_with(x, 0.1)
+    }
+
+    fn standard_errors_with(&self, x: &[f64], h: f64) -> Result<Vec<f64>, SimError> {
         let n = x.len();
         let residuals = |x: &[f64]| -> Result<Vec<f64>, SimError> {
             let (windows, predicted) = self.predict(x, false)?;
@@ -227,8 +235,8 @@ impl Fitter {
                     s.spawn(move || {
                         let mut up = x.to_vec();
                         let mut down = x.to_vec();
-                        up[j] += H;
-                        down[j] -= H;
+                        up[j] += h;
+                        down[j] -= h;
                         Ok((residuals(&up)?, residuals(&down)?))
                     })
                 })
@@ -239,7 +247,7 @@ impl Fitter {
         for (j, pair) in shifted.into_iter().enumerate() {
             let (up, down) = pair?;
             for k in 0..r0.len() {
-                jac[(k, j)] = (up[k] - down[k]) / (2.0 * H);
+                jac[(k, j)] = (up[k] - down[k]) / (2.0 * h);
             }
         }
         // Window-clustered (sandwich) covariance H⁻¹ (Σ_w g_w g_wᵀ) H⁻¹, g_w = J_wᵀ r_w: errors

@@ -9,6 +9,12 @@ use crate::{RobotModel, SimError, Twin, TwinConfig};
 
 /// Control periods of rest averaged for a window's starting joint angles.
 const START_AVERAGE: usize = 5;
+/// How far a window predicts from its start, seconds: the rest of a segment is left out. The
+/// trot's contacts make a longer prediction chaotic — measured on a perturbed twin's 5 s gait
+/// bouts: the objective at the true parameters 4.3, not monotone around them, and dominated
+/// by the bouts; with 2 s, 2.2 and the no-load speed recovered within 7 % (README "Bringing up
+/// your robot").
+pub const HORIZON_S: f64 = 2.5;
 /// A recording shorter than this cannot be fitted, seconds.
 pub const MIN_RECORDING_S: f64 = 20.0;
 
@@ -196,7 +202,8 @@ pub fn windows(rec: &Recording, config: &TwinConfig, model: &RobotModel, holdout
             let n = frames.len() as f32;
             if i < 3 { frames.iter().map(|f| f[i]).sum::<f32>() / n } else { frames.iter().map(|f| f[i].sin()).sum::<f32>().atan2(frames.iter().map(|f| f[i].cos()).sum::<f32>()) }
         });
-        let mut rows: Vec<Measured> = rec.rows[first..end]
+        let last = end.min(first + (HORIZON_S / period).round() as usize);
+        let mut rows: Vec<Measured> = rec.rows[first..last]
             .iter()
             .map(|r| Measured {
                 targets: r.cmd.targets,

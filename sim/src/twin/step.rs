@@ -80,9 +80,10 @@ impl Twin {
                     current += servo.params.idle_current_a;
                     continue;
                 }
-                let (setpoint, rate) = match &split {
-                    Some((at, targets)) => servo.advance_split(dt, scale, *at, targets[i]),
-                    None => servo.advance_at(dt, scale),
+                let (setpoint, rate) = if self.mean_timing {
+                    servo.advance_smooth(dt, scale, split.as_ref().map(|(at, targets)| (*at, targets[i])))
+                } else {
+                    servo.advance_at(dt, scale)
                 };
                 let trim = self.trim_error_rad[i];
                 let (q, qd) = (states[i].0 - trim, states[i].1);

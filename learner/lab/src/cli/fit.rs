@@ -117,6 +117,7 @@ fn markdown(r: &FitReport, log: &Path, twin: &Path) -> String {
         let verdict = if p.identifiable { "identifiable" } else { "not identifiable from this recording" };
         s += &format!("| {} ({}) | {:.4} | {:.4} | {se} | {verdict} |\n", p.name, p.unit, p.nominal, p.fitted);
     }
+    s += "\n\"Identifiable\": this recording pins the value within its resolution (two local standard errors). A twin that differs from the robot in what is not fitted can still pin a wrong value.\n";
     s += "\nPrediction error on the held-out windows (RMS, each signal averaged over 5 control periods):\n\n| signal | nominal twin | fitted twin | ratio |\n|---|---|---|---|\n";
     for ((name, unit, before), (_, _, after)) in r.before_error.rms.iter().map(|(a, b, c)| (a, b, *c)).zip(r.after_error.rms.iter().map(|(a, b, c)| (a, b, *c))) {
         s += &format!("| {name} ({unit}) | {before:.4} | {after:.4} | {:.2} |\n", before / after.max(1e-12));
