@@ -26,7 +26,7 @@ fn record_then_fit_writes_a_twin_that_runs() {
     assert_eq!(report["params"].as_array().unwrap().len(), 2);
     assert!(report["before_error"]["objective"].as_f64().unwrap() > 0.0);
     assert!(report["after_error"]["objective"].as_f64().unwrap() > 0.0);
-    for file in ["twin.toml", "robot.toml", "robot.urdf", "fit.md", "fit.json"] {
+    for file in ["twin.toml", "robot.toml", "robot.urdf", "fit.md", "fit.json", "train.toml"] {
         assert!(dir.join("fit-robot").join(file).is_file(), "{file}");
     }
     let sim = quaid(&dir, &["sim", "--config", "fit-robot/twin.toml", "--duration", "1"]);

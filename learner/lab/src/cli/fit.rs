@@ -96,8 +96,9 @@ pub fn fit(args: FitArgs) -> Result<()> {
     })?;
     let (fitted, fitted_model) = fitter.fitted_twin(&x, &twin);
     let twin_path = write_fitted(&out, &fitted, &fitted_model, &model, &args.log.display().to_string())?;
+    let train_path = write_training_file(&args.config, &out, &fitted)?;
     std::fs::write(out.join("fit.json"), serde_json::to_string_pretty(&report)?)?;
-    let md = markdown(&report, &args.log, &twin_path);
+    let md = markdown(&report, &args.log, &twin_path) + &format!("\nTrain on it: `quaid train --config {}`.\n", train_path.display());
     std::fs::write(out.join("fit.md"), &md)?;
     plots(&fitter, &x, &out)?;
     if args.json {
@@ -106,6 +107,29 @@ pub fn fit(args: FitArgs) -> Result<()> {
         print!("{md}");
     }
     Ok(())
+}
+
+/// The training file (`--config`, or the embedded default's empty one) with the fitted twin in
+/// its `[twin]` section: the fitted robot, latency and foot friction over what it had.
+fn write_training_file(config: &Option<PathBuf>, out: &Path, fitted: &quaid_sim::TwinConfig) -> Result<PathBuf> {
+    let mut table: toml::Table = match config {
+        Some(p) => std::fs::read_to_string(p)?.parse().with_context(|| format!("re-reading {}", p.display()))?,
+        None => toml::Table::new(),
+    };
+    let over: toml::Table = toml::toml! {
+        [twin.robot]
+        config = (out.join("robot.toml").display().to_string())
+        [twin.servo_link]
+        latency_s = (f64::from(fitted.servo_link.latency_s))
+        [twin.physics]
+        ground_friction = (f64::from(fitted.physics.ground_friction))
+    };
+    quaid_robot::merge_toml(&mut table, over);
+    let path = out.join("train.toml");
+    let from = config.as_ref().map_or("the default training configuration".into(), |p| p.display().to_string());
+    std::fs::write(&path, format!("# {from} on the twin `quaid fit` fitted (its [twin] section; paths from where quaid runs).\n{}", toml::to_string(&table)?))?;
+    TrainConfig::load(&path).with_context(|| format!("the training file written, {}, does not load", path.display()))?;
+    Ok(path)
 }
 
 fn markdown(r: &FitReport, log: &Path, twin: &Path) -> String {
