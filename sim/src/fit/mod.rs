@@ -258,7 +258,7 @@ impl Fitter {
         let mut meat = nalgebra::DMatrix::<f64>::zeros(informative.len(), informative.len());
         let mut row = 0;
         for w in self.selected(false) {
-            let len = w.rows.len() * problem::RESIDUALS_PER_ROW;
+            let len = w.rows.len().saturating_sub(problem::SETTLE_STEPS) * problem::RESIDUALS_PER_ROW;
             let g = sub.rows(row, len).transpose() * nalgebra::DVector::from_column_slice(&r0[row..row + len]);
             meat += &g * g.transpose();
             row += len;

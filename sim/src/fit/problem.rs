@@ -15,6 +15,10 @@ const START_AVERAGE: usize = 5;
 /// by the bouts; with 2 s, 2.2 and the no-load speed recovered within 7 % (README "Bringing up
 /// your robot").
 pub const HORIZON_S: f64 = 2.5;
+/// Control periods at a window's start left out of its errors: the twin put down at the measured
+/// pose settles onto its servos (dropped 1 mm, rigid joints let go), a transient the robot at
+/// rest did not have.
+pub const SETTLE_STEPS: usize = 8;
 /// A recording shorter than this cannot be fitted, seconds.
 pub const MIN_RECORDING_S: f64 = 20.0;
 
@@ -281,7 +285,7 @@ pub fn predict(window: &Window, config: &TwinConfig, model: &RobotModel) -> Resu
 /// The errors of a prediction against what was measured, per signal.
 pub fn errors(window: &Window, predicted: &[Measured]) -> ErrorSums {
     let mut e = ErrorSums::default();
-    for (m, p) in window.rows.iter().zip(predicted) {
+    for (m, p) in window.rows.iter().zip(predicted).skip(SETTLE_STEPS) {
         for i in 0..NUM_SERVOS {
             e.sum_sq[0] += f64::from(p.joints_rad[i] - m.joints_rad[i]).powi(2);
             e.sum_sq[1] += f64::from(p.current_a[i] - m.current_a[i]).powi(2);
@@ -310,7 +314,7 @@ pub fn residuals(windows: &[&Window], predicted: &[Vec<Measured>], total: &Error
     let weight: [f64; 4] = std::array::from_fn(|s| 1.0 / (SIGNALS[s].2 * (total.count[s].max(1) as f64).sqrt()));
     let mut r = Vec::new();
     for (w, pred) in windows.iter().zip(predicted) {
-        for (m, p) in w.rows.iter().zip(pred) {
+        for (m, p) in w.rows.iter().zip(pred).skip(SETTLE_STEPS) {
             for i in 0..NUM_SERVOS {
                 r.push(f64::from(p.joints_rad[i] - m.joints_rad[i]) * weight[0]);
                 r.push(f64::from(p.current_a[i] - m.current_a[i]) * weight[1]);
