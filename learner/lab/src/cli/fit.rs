@@ -172,7 +172,7 @@ fn plots(fitter: &Fitter, x: &[f64], out: &Path) -> Result<()> {
     let panels = [
         panel("fl knee (rad)", &|r| Some(r.joints_rad[joint])),
         panel("fl knee current (A)", &|r| Some(r.current_a[joint])),
-        panel("body height change (m)", &|r| r.pose.map(|p| p[2])),
+        panel("body height change (mm)", &|r| r.pose.map(|p| 1000.0 * p[2])),
         panel("body yaw change (rad)", &|r| r.pose.map(|p| p[5])),
     ];
     curves(&out.join(format!("fit-{}", w.segment.replace(' ', "-"))), "time in the window (s)", &panels)?;
