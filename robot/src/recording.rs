@@ -10,7 +10,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::{Intervention, MocapPose, NUM_SERVOS, ServoCommand, Telemetry};
+use crate::{Intervention, MocapPose, ServoCommand, Telemetry};
 
 /// What identifies the file's kind and its layout.
 pub const RECORDING_FORMAT: &str = "quaid-recording";
@@ -206,13 +206,13 @@ fn check_row(r: &Row, segments: usize) -> Result<(), String> {
         finite("mocap.position_m", &m.position_m)?;
         finite("mocap.quat_wxyz", &m.quat_wxyz)?;
     }
-    debug_assert_eq!(t.positions.len(), NUM_SERVOS);
     Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::NUM_SERVOS;
 
     fn row(segment: usize, seq: u64) -> Row {
         Row {

@@ -217,10 +217,7 @@ impl Fitter {
     /// One standard error per coordinate at `x`, from the residuals' Jacobian by central
     /// differences (a parameter that changes no residual has none: infinite).
     fn standard_errors(&self, x: &[f64]) -> Result<Vec<f64>, SimError> {
-        self.standard_errors_with(x, 0.1)
-    }
-
-    fn standard_errors_with(&self, x: &[f64], h: f64) -> Result<Vec<f64>, SimError> {
+        const H: f64 = 0.1;
         let n = x.len();
         let residuals = |x: &[f64]| -> Result<Vec<f64>, SimError> {
             let (windows, predicted) = self.predict(x, false)?;
@@ -235,8 +232,8 @@ impl Fitter {
                     s.spawn(move || {
                         let mut up = x.to_vec();
                         let mut down = x.to_vec();
-                        up[j] += h;
-                        down[j] -= h;
+                        up[j] += H;
+                        down[j] -= H;
                         Ok((residuals(&up)?, residuals(&down)?))
                     })
                 })
@@ -247,7 +244,7 @@ impl Fitter {
         for (j, pair) in shifted.into_iter().enumerate() {
             let (up, down) = pair?;
             for k in 0..r0.len() {
-                jac[(k, j)] = (up[k] - down[k]) / (2.0 * h);
+                jac[(k, j)] = (up[k] - down[k]) / (2.0 * H);
             }
         }
         // Window-clustered (sandwich) covariance H⁻¹ (Σ_w g_w g_wᵀ) H⁻¹, g_w = J_wᵀ r_w: errors

@@ -149,7 +149,7 @@ pub fn windows(rec: &Recording, config: &TwinConfig, model: &RobotModel, holdout
     if seconds < MIN_RECORDING_S {
         return Err(bad(format!("too short: {seconds:.1} s ({} control periods); a fit needs at least {MIN_RECORDING_S} s", rec.rows.len())));
     }
-    let fall_tilt = config.platform.fall_tilt_deg.to_radians();
+    let fall_tilt_deg = config.platform.fall_tilt_deg;
     for (k, pair) in rec.rows.windows(2).enumerate() {
         let (a, b) = (&pair[0].telemetry, &pair[1].telemetry);
         let dt = b.t_us as f64 * 1e-6 - a.t_us as f64 * 1e-6;
@@ -171,12 +171,8 @@ pub fn windows(rec: &Recording, config: &TwinConfig, model: &RobotModel, holdout
             let what = if e.kind == InterventionKind::Fell { "the robot fell" } else { "the robot was picked up and put back" };
             return Err(bad(format!("{what} at row {} (t = {t:.2} s, {:?}): re-record without it", k + 1, e.kind)));
         }
-        if let Some(m) = &row.mocap {
-            let [_, x, y, _] = m.quat_wxyz;
-            let tilt = (1.0 - 2.0 * (x * x + y * y)).clamp(-1.0, 1.0).acos();
-            if tilt > fall_tilt {
-                return Err(bad(format!("the robot fell at row {} (t = {t:.2} s): tilted {:.0}°", k + 1, tilt.to_degrees())));
-            }
+        if let Some(tilt) = row.mocap.as_ref().map(quaid_robot::record::tilt_deg).filter(|&d| d > fall_tilt_deg) {
+            return Err(bad(format!("the robot fell at row {} (t = {t:.2} s): tilted {tilt:.0}°", k + 1)));
         }
     }
     let calib = &model.config.joints;

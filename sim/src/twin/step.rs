@@ -152,23 +152,28 @@ impl Twin {
     /// The newest command due before the end of the step beginning now, taken off the queue:
     /// the fraction of the step at which it arrives and its targets as servo angles.
     fn take_due_within(&mut self, dt: f32) -> Option<(f32, [f32; NUM_SERVOS])> {
-        let end = self.state.time_s + f64::from(dt);
-        let cmd = self.state.pending.front().filter(|c| c.apply_at_s < end - 1e-9)?.clone();
-        self.state.pending.pop_front();
-        self.state.last_cmd_seq = cmd.seq;
-        self.state.stats.commands_applied += 1;
+        let cmd = self.pop_due_before(self.state.time_s + f64::from(dt) - 2e-9)?;
         let at = ((cmd.apply_at_s - self.state.time_s) / f64::from(dt)).clamp(0.0, 1.0) as f32;
         Some((at, std::array::from_fn(|i| crate::protocol::joint(&self.model.config.joints[i]).angle(cmd.targets[i]))))
     }
 
     fn apply_due_commands(&mut self) {
-        while self.state.pending.front().is_some_and(|c| c.apply_at_s <= self.state.time_s + 1e-9) {
-            let Some(cmd) = self.state.pending.pop_front() else { break };
+        while let Some(cmd) = self.pop_due_before(self.state.time_s) {
             for (i, servo) in self.state.servos.iter_mut().enumerate() {
                 servo.set_target(crate::protocol::joint(&self.model.config.joints[i]).angle(cmd.targets[i]));
             }
-            self.state.last_cmd_seq = cmd.seq;
-            self.state.stats.commands_applied += 1;
         }
+    }
+
+    /// The oldest pending command if it is due by `t_s` (within 1 ns), taken off the queue and
+    /// counted as applied.
+    fn pop_due_before(&mut self, t_s: f64) -> Option<PendingCommand> {
+        if !self.state.pending.front().is_some_and(|c| c.apply_at_s <= t_s + 1e-9) {
+            return None;
+        }
+        let cmd = self.state.pending.pop_front()?;
+        self.state.last_cmd_seq = cmd.seq;
+        self.state.stats.commands_applied += 1;
+        Some(cmd)
     }
 }
