@@ -1,62 +1,89 @@
 //! Recovery on a known answer: the default excitation script (≈ 2 min) recorded from a twin
-//! perturbed by known amounts (noise on), the nominal twin fitted to it, each parameter against
-//! the truth, and the objective at the truth itself (what noise alone leaves).
+//! perturbed by known amounts (noise and jitter on), the nominal twin fitted to it, each
+//! parameter against the truth, and the objective at the truth itself (what noise alone leaves).
 //!
 //!     cargo run --release -p quaid-sim --example fit_recovery -- [EVALS] [DIR]
+//!     cargo run --release -p quaid-sim --example fit_recovery -- EVALS --seeds 1,2,3
 //!
-//! With DIR it only writes the perturbed twin there (twin.toml, robot.toml, robot.urdf).
+//! The fixed perturbation: stall torque × 1.2, no-load speed × 0.85, body mass × 1.25, foot
+//! friction × 0.75, latency + 20 ms. With DIR it only writes that perturbed twin there
+//! (twin.toml, robot.toml, robot.urdf). With `--seeds`, perturbations drawn by seed as issue 24
+//! asks: those four by ±10–30 %, latency by +10–30 ms.
 use quaid_robot::excite::ExcitationConfig;
 use quaid_robot::recording::{Header, Recording, SegmentInfo};
 use quaid_sim::fit::params::PARAMS;
 use quaid_sim::fit::{FitOptions, Fitter};
-use quaid_sim::{Twin, TwinConfig};
+use quaid_sim::{RobotModel, Twin, TwinConfig};
+use rand::{Rng, SeedableRng};
 
-fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let evals: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(600);
-    let config = TwinConfig::default();
-    let model = config.robot_model().unwrap();
+const PERTURBED: [&str; 4] = ["stall torque", "no-load speed", "body mass", "foot friction"];
+
+fn perturbed(config: &TwinConfig, model: &RobotModel, factors: [f64; 4], latency_s: f32, seed: u64) -> (TwinConfig, RobotModel) {
     let (mut pc, mut pm) = (config.clone(), model.clone());
-    pc.seed = 99;
-    let truth = [("stall torque", 1.2), ("no-load speed", 0.85), ("body mass", 1.25), ("foot friction", 0.75)];
-    for (name, f) in truth {
-        let p = PARAMS.iter().find(|p| p.name == name).unwrap();
+    pc.seed = seed;
+    for (name, f) in PERTURBED.iter().zip(factors) {
+        let p = PARAMS.iter().find(|p| p.name == *name).unwrap();
         let v = p.get(&pc, &pm) * f;
         p.set(&mut pc, &mut pm, v);
     }
-    pc.servo_link.latency_s += 0.02;
+    pc.servo_link.latency_s += latency_s;
+    (pc, pm)
+}
+
+fn recover(config: &TwinConfig, model: &RobotModel, pc: &TwinConfig, pm: &RobotModel, evals: usize) {
+    let mut twin = Twin::new(pc.clone(), pm.clone()).unwrap();
+    let excite = ExcitationConfig::default();
+    let plan = excite.plan(&model.config, 0.05).unwrap();
+    let header = Header::new(&model.config, 0.05, "twin", plan.iter().map(|s| SegmentInfo { name: s.name.clone(), rest_steps: s.rest_steps }).collect());
+    let mut buf = Vec::new();
+    let summary = quaid_robot::record::record(&mut twin, &plan, &header, &mut buf, excite.tilt_limit_deg, std::time::Duration::from_secs(1), &|| false, &mut |_, _| {}).unwrap();
+    println!("recorded {} rows, stopped {:?}", summary.rows, summary.stopped);
+    let rec = Recording::parse(&buf[..], "mem").unwrap();
+    let fitter = Fitter::new(&rec, config, model, FitOptions { max_evals: evals, ..Default::default() }).unwrap();
+    let t1 = std::time::Instant::now();
+    let (w, p) = fitter.predict(&vec![0.0; PARAMS.len()], false).unwrap();
+    let e = quaid_sim::fit::problem::total(&w, &p);
+    println!("{} windows; one replay {:.3}s; nominal rms {:?} objective {:.3}", fitter.windows.len(), t1.elapsed().as_secs_f64(), e.rms(), e.objective());
+    // The objective at the truth (what noise alone leaves).
+    let tx: Vec<f64> = PARAMS.iter().map(|p| p.coordinate(p.get(config, model), p.get(pc, pm))).collect();
+    let (w, p) = fitter.predict(&tx, false).unwrap();
+    let e = quaid_sim::fit::problem::total(&w, &p);
+    println!("at truth rms {:?} objective {:.3}", e.rms(), e.objective());
+    let mut last = 0;
+    let (report, _x) = fitter.run(&mut |p| if p.evaluations >= last + 100 { last = p.evaluations; eprintln!("evals {} best {:.4} {:.0}s", p.evaluations, p.best, p.seconds) }).unwrap();
+    for (p, def) in report.params.iter().zip(&PARAMS) {
+        let truth = def.get(pc, pm);
+        println!("{:24} nominal {:9.5} truth {:9.5} fitted {:9.5} ({:+6.1} %) se {:7.4} identifiable {}", p.name, p.nominal, truth, p.fitted, 100.0 * (p.fitted / truth - 1.0), p.std_error, p.identifiable);
+    }
+    let ratio = report.before_error.objective / report.after_error.objective;
+    println!("held-out before {:?}\nafter {:?}\nheld-out objective {:.2} -> {:.2} ({ratio:.1}x); fit {:.3} -> {:.3}; {} evals {:.0}s", report.before_error.rms, report.after_error.rms, report.before_error.objective, report.after_error.objective, report.fit_before, report.fit_after, report.evaluations, report.seconds);
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let evals: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(1200);
+    let config = TwinConfig::default();
+    let model = config.robot_model().unwrap();
+    if args.get(2).map(String::as_str) == Some("--seeds") {
+        for seed in args.get(3).map(String::as_str).unwrap_or("1,2,3").split(',').filter_map(|s| s.parse::<u64>().ok()) {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let factors = [(); 4].map(|_| {
+                let size = rng.random_range(0.10..0.30);
+                if rng.random::<bool>() { 1.0 + size } else { 1.0 - size }
+            });
+            let latency = rng.random_range(0.010f32..0.030);
+            println!("== seed {seed}: factors {factors:.3?}, latency +{:.1} ms", latency * 1e3);
+            let (pc, pm) = perturbed(&config, &model, factors, latency, 1000 + seed);
+            recover(&config, &model, &pc, &pm, evals);
+        }
+        return;
+    }
+    let (pc, pm) = perturbed(&config, &model, [1.2, 0.85, 1.25, 0.75], 0.02, 99);
     if let Some(dir) = args.get(2) {
         // The perturbed twin on disk (for `quaid record` and `quaid eval` against it).
         let path = quaid_sim::fit::write_fitted(std::path::Path::new(dir), &pc, &pm, &model, "nothing: a known perturbation of the nominal twin").unwrap();
         println!("the perturbed twin: {}", path.display());
         return;
     }
-    let mut twin = Twin::new(pc.clone(), pm.clone()).unwrap();
-    let excite = ExcitationConfig::default();
-    let plan = excite.plan(&model.config, 0.05).unwrap();
-    let header = Header::new(&model.config, 0.05, "twin", plan.iter().map(|s| SegmentInfo { name: s.name.clone(), rest_steps: s.rest_steps }).collect());
-    let mut buf = Vec::new();
-    let t0 = std::time::Instant::now();
-    let summary = quaid_robot::record::record(&mut twin, &plan, &header, &mut buf, excite.tilt_limit_deg, std::time::Duration::from_secs(1), &|| false, &mut |_, _| {}).unwrap();
-    println!("recorded {} rows in {:.2}s stopped {:?}", summary.rows, t0.elapsed().as_secs_f64(), summary.stopped);
-    let rec = Recording::parse(&buf[..], "mem").unwrap();
-    let fitter = Fitter::new(&rec, &config, &model, FitOptions { max_evals: evals, ..Default::default() }).unwrap();
-    println!("{} windows", fitter.windows.len());
-    let t1 = std::time::Instant::now();
-    let zero = vec![0.0; 10];
-    let (w, p) = fitter.predict(&zero, false).unwrap();
-    let e = quaid_sim::fit::problem::total(&w, &p);
-    println!("one replay {:.3}s nominal rms {:?} objective {:.3}", t1.elapsed().as_secs_f64(), e.rms(), e.objective());
-    // The objective at the truth (what noise alone leaves).
-    let tx: Vec<f64> = PARAMS.iter().map(|p| p.coordinate(p.get(&config, &model), p.get(&pc, &pm))).collect();
-    let (w, p) = fitter.predict(&tx, false).unwrap();
-    let e = quaid_sim::fit::problem::total(&w, &p);
-    println!("at truth x={tx:.2?} rms {:?} objective {:.3}", e.rms(), e.objective());
-    let mut last = 0;
-    let (report, _x) = fitter.run(&mut |p| if p.evaluations >= last + 50 { last = p.evaluations; eprintln!("evals {} best {:.4} {:.0}s", p.evaluations, p.best, p.seconds) }).unwrap();
-    for (p, def) in report.params.iter().zip(&PARAMS) {
-        let truth = def.get(&pc, &pm);
-        println!("{:28} nominal {:9.5} truth {:9.5} fitted {:9.5} ({:+5.1} %) se {:7.4} identifiable {}", p.name, p.nominal, truth, p.fitted, 100.0 * (p.fitted / truth - 1.0), p.std_error, p.identifiable);
-    }
-    println!("held-out before {:?}\nafter {:?}\nfit {:.3} -> {:.3}; {} evals {:.0}s", report.before_error, report.after_error, report.fit_before, report.fit_after, report.evaluations, report.seconds);
+    recover(&config, &model, &pc, &pm, evals);
 }

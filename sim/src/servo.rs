@@ -96,8 +96,8 @@ impl Servo {
     /// and the loop's damping with it (measured: 0.2 ms more latency took the fit's objective
     /// from 5.4 to 27). Here the rate is the same law, weighted: slewing through the step's end,
     /// by the part of the step after the command (1 − at); reaching the target, by a ramp from 0
-    /// to 1 over the last tenth of a full step's slew. Where nothing is near a boundary it is
-    /// `advance_at`'s rate exactly.
+    /// to 1 over the last [`SLEW_END_RAMP`] of a full step's slew. Where nothing is near a
+    /// boundary it is `advance_at`'s rate exactly.
     pub fn advance_smooth(&mut self, dt_s: f32, supply_scale: f32, new: Option<(f32, f32)>) -> (f32, f32) {
         let mut at = 0.0;
         if let Some((a, target_rad)) = new {
@@ -112,7 +112,7 @@ impl Servo {
             rate * (1.0 - at)
         } else {
             let reached = (end - start).abs() / (speed * dt_s);
-            (end - start).signum() * speed * ((reached - 0.9) / 0.1).clamp(0.0, 1.0)
+            (end - start).signum() * speed * ((reached - (1.0 - SLEW_END_RAMP)) / SLEW_END_RAMP).clamp(0.0, 1.0)
         };
         (end, self.setpoint_vel)
     }
@@ -172,6 +172,13 @@ impl Servo {
         quantize(noisy, self.params.readback_resolution_rad)
     }
 }
+
+/// The part of a full step's slew over which [`Servo::advance_smooth`] ramps the rate of a slew
+/// that ends within the step: continuous, and `advance_at`'s law everywhere else. Measured on a
+/// perturbed twin's recording at the true parameters (jitter and noise off, the fit's
+/// predictor): the objective 0.43 with a tenth, 0.16 with a hundredth, 0.11 with a thousandth;
+/// with the jitter on 1.43, 1.26, 1.22 — the twin's law is the one to predict.
+pub const SLEW_END_RAMP: f32 = 0.001;
 
 /// Rounds to the nearest multiple of `step` (no-op for a zero step).
 pub fn quantize(x: f32, step: f32) -> f32 {

@@ -1,6 +1,7 @@
 //! Fitting the twin to a robot (`quaid fit`): the twin's parameters ([`params::PARAMS`]) that
-//! make it predict a recording best, by replaying the recording's commands in it window by
-//! window ([`problem`]) and minimising the prediction error with CMA-ES (the `cmaes` crate).
+//! make it predict a recording best, by replaying the recording's commands in it and comparing
+//! window by window ([`problem`]), minimising the prediction error with CMA-ES (the `cmaes`
+//! crate).
 //!
 //! Each parameter's uncertainty is the Gauss–Newton estimate at the optimum, clustered by window
 //! (the residuals' Jacobian by central differences; errors within a window may be correlated); a
@@ -86,6 +87,8 @@ pub struct FitReport {
 /// A recording made ready to fit: its windows, the predictor twin, the parameters to fit.
 pub struct Fitter {
     pub windows: Vec<Window>,
+    /// The recording's commands, one per row (the predictor replays them all).
+    commands: Vec<[f32; quaid_robot::NUM_SERVOS]>,
     config: TwinConfig,
     model: RobotModel,
     /// Indices into PARAMS, and their nominal values.
@@ -115,7 +118,8 @@ impl Fitter {
         let active: Vec<usize> =
             (0..PARAMS.len()).filter(|&i| PARAMS[i].applies(config, model) && (options.only.is_empty() || options.only.iter().any(|n| n == PARAMS[i].name))).collect();
         let nominal = active.iter().map(|&i| PARAMS[i].get(config, model)).collect();
-        Ok(Self { windows, config: problem::predictor_config(config, options.seed), model: model.clone(), active, nominal, options })
+        let commands = rec.rows.iter().map(|r| r.cmd.targets).collect();
+        Ok(Self { windows, commands, config: problem::predictor_config(config, options.seed), model: model.clone(), active, nominal, options })
     }
 
     /// The twin at optimiser coordinates `x` (one per active parameter; 0 = nominal).
@@ -134,9 +138,8 @@ impl Fitter {
     /// Predictions of the windows (the held-out ones, or the fitted ones) at `x`.
     pub fn predict(&self, x: &[f64], held_out: bool) -> Result<(Vec<&Window>, Vec<Vec<Measured>>), SimError> {
         let (config, model) = self.candidate(x);
-        let windows = self.selected(held_out);
-        let predicted = windows.iter().map(|w| problem::predict(w, &config, &model)).collect::<Result<_, _>>()?;
-        Ok((windows, predicted))
+        let predicted = problem::predict(&self.windows, &self.commands, &config, &model)?;
+        Ok(self.windows.iter().zip(predicted).filter(|(w, _)| w.held_out == held_out).unzip())
     }
 
     fn errors(&self, x: &[f64], held_out: bool) -> Result<ErrorSums, SimError> {

@@ -1,6 +1,7 @@
 //! A recording as a fitting problem: its checks, its prediction windows (one per segment of the
-//! script, each starting from the rest at its beginning, as measured: multiple shooting), and the
-//! replay of a window's commands in a twin, compared signal by signal with what was measured.
+//! script, each starting in the rest at its beginning, its pose measured from there: multiple
+//! shooting, so drift cannot pile up), and the replay of the recording's commands in a twin,
+//! compared window by window, signal by signal, with what was measured.
 
 use quaid_robot::recording::Recording;
 use quaid_robot::{InterventionKind, NUM_SERVOS};
@@ -15,17 +16,19 @@ const START_AVERAGE: usize = 5;
 /// by the bouts; with 2 s, 2.2 and the no-load speed recovered within 7 % (README "Bringing up
 /// your robot").
 pub const HORIZON_S: f64 = 2.5;
-/// Control periods at a window's start left out of its errors: the twin put down at the measured
-/// pose settles onto its servos (dropped 1 mm, rigid joints let go), a transient the robot at
-/// rest did not have.
+/// Control periods at a window's start left out of its errors: the twin put down at the first
+/// window's measured pose settles onto its servos (dropped 1 mm, rigid joints let go), a
+/// transient the robot at rest did not have (left out of every window alike).
 pub const SETTLE_STEPS: usize = 8;
 /// A recording shorter than this cannot be fitted, seconds.
 pub const MIN_RECORDING_S: f64 = 20.0;
 
 /// The signals compared, and the scale each error is counted in: about the error a twin with
-/// the right parameters still makes (measured, smoothed: 0.0044 rad, 0.021 A, 0.0030 m,
-/// 0.016 rad, mostly the jitter's and the gait's contacts' doing), so that each signal weighs
-/// alike.
+/// the right parameters still made when these were set (measured, smoothed, each window put
+/// down afresh: 0.0044 rad, 0.021 A, 0.0030 m, 0.016 rad, mostly the jitter's and the gait's
+/// contacts' doing), so that each signal weighs about alike. With the twin carried from window
+/// to window and currents compared about their mean the errors at the truth are 0.0038 rad,
+/// 0.014 A, 0.0007 m and 0.005 rad (the body's pose now weighs less than the servos').
 pub const SIGNALS: [(&str, &str, f64); 4] = [
     ("joint position", "rad", 0.005),
     ("servo current", "A", 0.02),
@@ -246,45 +249,76 @@ pub fn predictor_config(config: &TwinConfig, seed: u64) -> TwinConfig {
     c
 }
 
-/// Replays `window` in a twin of `config` and `model`: each row's prediction, in the order and
-/// units of [`Measured`] (`targets` as sent).
-pub fn predict(window: &Window, config: &TwinConfig, model: &RobotModel) -> Result<Vec<Measured>, SimError> {
+/// Replays a recording's `commands` (one per row) in one twin of `config` and `model`, from the
+/// first window's start (put down there, as measured) to the end of the last: each window's
+/// prediction, in the order and units of [`Measured`], its pose relative to where the twin was
+/// at the window's start. The twin goes on from window to window, as the robot did: how a
+/// standing robot's weight rests on its four feet depends on how it got there (friction holds
+/// what the legs did before), which a twin put down afresh at each window does not know
+/// (measured on a twin's recording, noise and jitter off, at the true parameters: the objective
+/// 0.85 put down per window, 0.03 carried on).
+pub fn predict(windows: &[Window], commands: &[[f32; NUM_SERVOS]], config: &TwinConfig, model: &RobotModel) -> Result<Vec<Vec<Measured>>, SimError> {
+    let mut out: Vec<Vec<Measured>> = windows.iter().map(|w| Vec::with_capacity(w.rows.len())).collect();
+    let Some(first) = windows.first() else { return Ok(out) };
     let mut twin = Twin::new(config.clone(), model.clone())?;
     twin.set_mean_timing(true);
-    let [x, y, yaw] = window.start_xy_yaw;
-    twin.put_down(x, y, yaw, window.start_joints_rad, window.start_targets)?;
+    let [x, y, yaw] = first.start_xy_yaw;
+    twin.put_down(x, y, yaw, first.start_joints_rad, first.start_targets)?;
     let calib = &model.config.joints;
-    // The twin's own mocap is noiseless: its pose relative to the twin's first frame.
-    let start = {
-        let t = twin.truth();
-        pose6(t.position_m, t.quat_wxyz)
-    };
-    let mut last_pose = None;
-    let mut out = Vec::with_capacity(window.rows.len());
-    for (k, row) in window.rows.iter().enumerate() {
-        twin.command(&quaid_robot::ServoCommand { seq: k as u64 + 1, t_us: 0, targets: row.targets })?;
-        let step = twin.advance();
-        if let Some(m) = step.mocap.last() {
-            last_pose = Some(relative(pose6(m.position_m, m.quat_wxyz), start));
+    let end = windows.iter().map(|w| w.first_row + w.rows.len()).max().unwrap_or(0).min(commands.len());
+    let mut current = 0;
+    let (mut start, mut last_pose) = ([0.0; 6], None);
+    for (k, targets) in commands.iter().enumerate().take(end).skip(first.first_row) {
+        if windows.get(current + 1).is_some_and(|w| w.first_row <= k) {
+            current += 1;
         }
-        out.push(Measured {
-            targets: row.targets,
-            joints_rad: std::array::from_fn(|i| crate::protocol::joint(&calib[i]).angle(step.telemetry.positions[i])),
-            current_a: step.telemetry.current_a,
-            pose: last_pose,
-        });
+        let w = &windows[current];
+        if k == w.first_row {
+            // The twin's own mocap is noiseless: its pose relative to its first frame here.
+            let t = twin.truth();
+            (start, last_pose) = (pose6(t.position_m, t.quat_wxyz), None);
+        }
+        twin.command(&quaid_robot::ServoCommand { seq: k as u64 + 1, t_us: 0, targets: *targets })?;
+        let step = twin.advance();
+        if k < w.first_row + w.rows.len() {
+            if let Some(m) = step.mocap.last() {
+                last_pose = Some(relative(pose6(m.position_m, m.quat_wxyz), start));
+            }
+            out[current].push(Measured {
+                targets: *targets,
+                joints_rad: std::array::from_fn(|i| crate::protocol::joint(&calib[i]).angle(step.telemetry.positions[i])),
+                current_a: step.telemetry.current_a,
+                pose: last_pose,
+            });
+        }
     }
-    smooth(&mut out, SMOOTHING);
+    for rows in &mut out {
+        smooth(rows, SMOOTHING);
+    }
     Ok(out)
+}
+
+/// Each servo's mean current error over a window's scored rows: currents are compared about
+/// it. How a standing robot's weight rests on its four feet is statically indeterminate
+/// (friction holds whatever the legs did before): the same servo's current at rest ranged
+/// 0.03–0.40 A from window to window in one recording, and a twin replaying it carries that
+/// level only roughly. Measured on a perturbed twin (the fit of 1,200 replays, noise and
+/// jitter on): without the offsets body mass came back −17 %, gear friction −19 %, supply
+/// resistance +78 %; with them −12 %, −4 %, −8 %.
+fn current_offsets(window: &Window, predicted: &[Measured]) -> [f64; NUM_SERVOS] {
+    let pairs: Vec<_> = window.rows.iter().zip(predicted).skip(SETTLE_STEPS).collect();
+    let n = pairs.len().max(1) as f64;
+    std::array::from_fn(|i| pairs.iter().map(|(m, p)| f64::from(p.current_a[i] - m.current_a[i])).sum::<f64>() / n)
 }
 
 /// The errors of a prediction against what was measured, per signal.
 pub fn errors(window: &Window, predicted: &[Measured]) -> ErrorSums {
     let mut e = ErrorSums::default();
+    let offset = current_offsets(window, predicted);
     for (m, p) in window.rows.iter().zip(predicted).skip(SETTLE_STEPS) {
         for i in 0..NUM_SERVOS {
             e.sum_sq[0] += f64::from(p.joints_rad[i] - m.joints_rad[i]).powi(2);
-            e.sum_sq[1] += f64::from(p.current_a[i] - m.current_a[i]).powi(2);
+            e.sum_sq[1] += (f64::from(p.current_a[i] - m.current_a[i]) - offset[i]).powi(2);
         }
         e.count[0] += NUM_SERVOS;
         e.count[1] += NUM_SERVOS;
@@ -310,10 +344,11 @@ pub fn residuals(windows: &[&Window], predicted: &[Vec<Measured>], total: &Error
     let weight: [f64; 4] = std::array::from_fn(|s| 1.0 / (SIGNALS[s].2 * (total.count[s].max(1) as f64).sqrt()));
     let mut r = Vec::new();
     for (w, pred) in windows.iter().zip(predicted) {
+        let offset = current_offsets(w, pred);
         for (m, p) in w.rows.iter().zip(pred).skip(SETTLE_STEPS) {
             for i in 0..NUM_SERVOS {
                 r.push(f64::from(p.joints_rad[i] - m.joints_rad[i]) * weight[0]);
-                r.push(f64::from(p.current_a[i] - m.current_a[i]) * weight[1]);
+                r.push((f64::from(p.current_a[i] - m.current_a[i]) - offset[i]) * weight[1]);
             }
             if let (Some(mp), Some(pp)) = (m.pose, p.pose) {
                 for j in 0..3 {
