@@ -77,8 +77,13 @@ fn a_fixed_seed_run_of_the_default_configuration_gives_the_pinned_logs() {
         let (got, want) = (warmup(&logs[0]), warmup(&pinned[0]));
         assert!(got.len() >= 10, "{} warm-up episodes", got.len());
         assert_eq!(got, want, "the warm-up episodes differ from the pin");
+        // After the warm-up the policy acts, so how many episodes there are is the CPU's too
+        // (measured: 82 on an AVX2 CPU against the AVX-512 pin's 78); the updates' and the
+        // tests' rows follow the step count alone.
         for (i, f) in FILES.iter().enumerate() {
-            assert_eq!(logs[i].lines().count(), pinned[i].lines().count(), "{f}: rows");
+            if *f != "episodes.csv" {
+                assert_eq!(logs[i].lines().count(), pinned[i].lines().count(), "{f}: rows");
+            }
             assert_eq!(logs[i].lines().next(), pinned[i].lines().next(), "{f}: header");
         }
     }
