@@ -255,8 +255,8 @@ pub fn predictor_config(config: &TwinConfig, seed: u64) -> TwinConfig {
 /// at the window's start. The twin goes on from window to window, as the robot did: how a
 /// standing robot's weight rests on its four feet depends on how it got there (friction holds
 /// what the legs did before), which a twin put down afresh at each window does not know
-/// (measured on a twin's recording, noise and jitter off, at the true parameters: the objective
-/// 0.85 put down per window, 0.03 carried on).
+/// (measured on a twin's recording at the true parameters, noise and jitter off, with the
+/// twin's own timing: the objective 0.85 put down per window, 0.03 carried on).
 pub fn predict(windows: &[Window], commands: &[[f32; NUM_SERVOS]], config: &TwinConfig, model: &RobotModel) -> Result<Vec<Vec<Measured>>, SimError> {
     let mut out: Vec<Vec<Measured>> = windows.iter().map(|w| Vec::with_capacity(w.rows.len())).collect();
     let Some(first) = windows.first() else { return Ok(out) };
