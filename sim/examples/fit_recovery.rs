@@ -10,40 +10,19 @@
 //! (twin.toml, robot.toml, robot.urdf). With `--seeds`, perturbations drawn by seed as issue 24
 //! asks: those four by ±10–30 %, latency by +10–30 ms.
 use quaid_robot::excite::ExcitationConfig;
-use quaid_robot::recording::{Header, Recording, SegmentInfo};
+use quaid_sim::fit::known::{self, Perturbation};
 use quaid_sim::fit::params::PARAMS;
 use quaid_sim::fit::{FitOptions, Fitter};
-use quaid_sim::{RobotModel, Twin, TwinConfig};
-use rand::{Rng, SeedableRng};
-
-const PERTURBED: [&str; 4] = ["stall torque", "no-load speed", "body mass", "foot friction"];
-
-fn perturbed(config: &TwinConfig, model: &RobotModel, factors: [f64; 4], latency_s: f32, seed: u64) -> (TwinConfig, RobotModel) {
-    let (mut pc, mut pm) = (config.clone(), model.clone());
-    pc.seed = seed;
-    for (name, f) in PERTURBED.iter().zip(factors) {
-        let p = PARAMS.iter().find(|p| p.name == *name).unwrap();
-        let v = p.get(&pc, &pm) * f;
-        p.set(&mut pc, &mut pm, v);
-    }
-    pc.servo_link.latency_s += latency_s;
-    (pc, pm)
-}
+use quaid_sim::{RobotModel, TwinConfig};
 
 fn recover(config: &TwinConfig, model: &RobotModel, pc: &TwinConfig, pm: &RobotModel, evals: usize) {
-    let mut twin = Twin::new(pc.clone(), pm.clone()).unwrap();
-    let excite = ExcitationConfig::default();
-    let plan = excite.plan(&model.config, 0.05).unwrap();
-    let header = Header::new(&model.config, 0.05, "twin", plan.iter().map(|s| SegmentInfo { name: s.name.clone(), rest_steps: s.rest_steps }).collect());
-    let mut buf = Vec::new();
-    let summary = quaid_robot::record::record(&mut twin, &plan, &header, &mut buf, excite.tilt_limit_deg, std::time::Duration::from_secs(1), &|| false, &mut |_, _| {}).unwrap();
-    println!("recorded {} rows, stopped {:?}", summary.rows, summary.stopped);
-    let rec = Recording::parse(&buf[..], "mem").unwrap();
+    let rec = known::record(pc, pm, &ExcitationConfig::default()).unwrap();
+    println!("recorded {} rows, stopped {:?}", rec.rows.len(), rec.footer.as_ref().and_then(|f| f.stopped.clone()));
     let fitter = Fitter::new(&rec, config, model, FitOptions { max_evals: evals, ..Default::default() }).unwrap();
     let t1 = std::time::Instant::now();
     let (w, p) = fitter.predict(&vec![0.0; PARAMS.len()], false).unwrap();
     let e = quaid_sim::fit::problem::total(&w, &p);
-    println!("{} windows; one replay {:.3}s; nominal rms {:?} objective {:.3}", fitter.windows.len(), t1.elapsed().as_secs_f64(), e.rms(), e.objective());
+    println!("{} windows; one prediction {:.3}s; nominal rms {:?} objective {:.3}", fitter.windows.len(), t1.elapsed().as_secs_f64(), e.rms(), e.objective());
     // The objective at the truth (what noise alone leaves).
     let tx: Vec<f64> = PARAMS.iter().map(|p| p.coordinate(p.get(config, model), p.get(pc, pm))).collect();
     let (w, p) = fitter.predict(&tx, false).unwrap();
@@ -61,24 +40,19 @@ fn recover(config: &TwinConfig, model: &RobotModel, pc: &TwinConfig, pm: &RobotM
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let evals: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(1200);
+    let evals: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(700);
     let config = TwinConfig::default();
     let model = config.robot_model().unwrap();
     if args.get(2).map(String::as_str) == Some("--seeds") {
         for seed in args.get(3).map(String::as_str).unwrap_or("1,2,3").split(',').filter_map(|s| s.parse::<u64>().ok()) {
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-            let factors = [(); 4].map(|_| {
-                let size = rng.random_range(0.10..0.30);
-                if rng.random::<bool>() { 1.0 + size } else { 1.0 - size }
-            });
-            let latency = rng.random_range(0.010f32..0.030);
-            println!("== seed {seed}: factors {factors:.3?}, latency +{:.1} ms", latency * 1e3);
-            let (pc, pm) = perturbed(&config, &model, factors, latency, 1000 + seed);
+            let p = Perturbation::drawn(seed);
+            println!("== seed {seed}: factors {:.3?}, latency +{:.1} ms", p.factors, p.extra_latency_s * 1e3);
+            let (pc, pm) = p.apply(&config, &model, 1000 + seed);
             recover(&config, &model, &pc, &pm, evals);
         }
         return;
     }
-    let (pc, pm) = perturbed(&config, &model, [1.2, 0.85, 1.25, 0.75], 0.02, 99);
+    let (pc, pm) = Perturbation { factors: [1.2, 0.85, 1.25, 0.75], extra_latency_s: 0.02 }.apply(&config, &model, 99);
     if let Some(dir) = args.get(2) {
         // The perturbed twin on disk (for `quaid record` and `quaid eval` against it).
         let path = quaid_sim::fit::write_fitted(std::path::Path::new(dir), &pc, &pm, &model, "nothing: a known perturbation of the nominal twin").unwrap();

@@ -88,35 +88,6 @@ impl Servo {
         (self.setpoint_rad, self.setpoint_vel)
     }
 
-    /// [`Servo::advance_at`] with its setpoint rate made continuous in when things happen within
-    /// the step (for the fit's predictor, [`crate::Twin::set_mean_timing`]); `new` is a target
-    /// arriving a fraction `at` (0..1) into the step. `advance_at` gives the rated speed in a
-    /// step the setpoint slews through and 0 in the one it reaches its target in: its rate for a
-    /// step jumps by ω0 as a slew's end (or a command's arrival) crosses the step's boundary,
-    /// and the loop's damping with it (measured: 0.2 ms more latency took the fit's objective
-    /// from 5.4 to 27). Here the rate is the same law, weighted: slewing through the step's end,
-    /// by the part of the step after the command (1 − at); reaching the target, by a ramp from 0
-    /// to 1 over the last [`SLEW_END_RAMP`] of a full step's slew. Where nothing is near a
-    /// boundary it is `advance_at`'s rate exactly.
-    pub fn advance_smooth(&mut self, dt_s: f32, supply_scale: f32, new: Option<(f32, f32)>) -> (f32, f32) {
-        let mut at = 0.0;
-        if let Some((a, target_rad)) = new {
-            at = a;
-            self.advance_at(a * dt_s, supply_scale);
-            self.set_target(target_rad);
-        }
-        let start = self.setpoint_rad;
-        let (end, rate) = self.advance_at((1.0 - at) * dt_s, supply_scale);
-        let speed = self.params.speed_rad_s * supply_scale;
-        self.setpoint_vel = if rate != 0.0 {
-            rate * (1.0 - at)
-        } else {
-            let reached = (end - start).abs() / (speed * dt_s);
-            (end - start).signum() * speed * ((reached - (1.0 - SLEW_END_RAMP)) / SLEW_END_RAMP).clamp(0.0, 1.0)
-        };
-        (end, self.setpoint_vel)
-    }
-
     /// The position loop's torque at joint angle `q` and rate `qd`, bounded by the stall torque.
     pub fn torque_nm(&self, q: f32, qd: f32) -> f32 {
         self.torque_within_nm(q, qd, self.params.stall_torque_nm)
@@ -172,13 +143,6 @@ impl Servo {
         quantize(noisy, self.params.readback_resolution_rad)
     }
 }
-
-/// The part of a full step's slew over which [`Servo::advance_smooth`] ramps the rate of a slew
-/// that ends within the step: continuous, and `advance_at`'s law everywhere else. Measured on a
-/// perturbed twin's recording at the true parameters (jitter and noise off, the fit's
-/// predictor): the objective 0.43 with a tenth, 0.16 with a hundredth, 0.11 with a thousandth;
-/// with the jitter on 1.43, 1.26, 1.22 — the twin's law is the one to predict.
-pub const SLEW_END_RAMP: f32 = 0.001;
 
 /// Rounds to the nearest multiple of `step` (no-op for a zero step).
 pub fn quantize(x: f32, step: f32) -> f32 {

@@ -108,6 +108,9 @@ pub struct Twin {
     /// Per-servo trim error (the horn's true offset from the nominal calibration), radians.
     trim_error_rad: [f32; NUM_SERVOS],
     command_latency_s: f64,
+    /// The fit's predictor's fixed command delay ([`Twin::set_command_delay`]): not
+    /// configuration, never in a snapshot.
+    command_delay_s: Option<f64>,
     imu: Option<Imu>,
     range: Option<RangeSensor>,
     stand_rad: [f32; NUM_SERVOS],
@@ -115,8 +118,6 @@ pub struct Twin {
     /// The last control period's servo loads and lowest supply voltage (for reports).
     loads: [ServoLoad; NUM_SERVOS],
     supply_v: f32,
-    /// The fit's predictor ([`Twin::set_mean_timing`]): not configuration, never in a snapshot.
-    mean_timing: bool,
 }
 
 /// The servo and mocap models, the command queue, every random stream and counter.
@@ -150,15 +151,11 @@ impl Twin {
         &self.model
     }
 
-    /// Predicts the mean of the command timing instead of drawing it: each command takes effect
-    /// exactly `latency + jitter / 2 + dt / 2` after it arrives (the mean delay of a random
-    /// jitter and of a command waiting for the next physics step), within a physics step if that
-    /// is where it falls, each servo's setpoint rate made continuous in that timing
-    /// ([`crate::servo::Servo::advance_smooth`]). What `quaid fit` predicts with: a prediction of
-    /// the mean, continuous in every parameter, whose error does not depend on how strongly a
-    /// candidate twin reacts to the jitter's draws.
-    pub fn set_mean_timing(&mut self, on: bool) {
-        self.mean_timing = on;
+    /// Every command takes effect exactly `delay_s` after it arrives (none: after the link's
+    /// latency and a draw of its jitter). What `quaid fit` predicts with
+    /// ([`crate::fit::predict::predict`]).
+    pub fn set_command_delay(&mut self, delay_s: Option<f64>) {
+        self.command_delay_s = delay_s;
     }
 
     /// Body height of the robot standing in its neutral pose with rigid servos, metres.

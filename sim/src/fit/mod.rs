@@ -17,7 +17,9 @@ use serde::Serialize;
 
 use crate::{RobotModel, SimError, TwinConfig};
 
+pub mod known;
 pub mod params;
+pub mod predict;
 pub mod problem;
 mod write;
 
@@ -25,13 +27,18 @@ use params::PARAMS;
 use problem::{ErrorSums, Measured, SIGNALS, Window};
 pub use write::write_fitted;
 
+/// Replays of the nominal twin with its own random command timing that measure how far its
+/// draws spread in each window ([`predict::measure_spread`]), at the start of a fit.
+pub const SPREAD_DRAWS: usize = 3;
+
 #[derive(Clone, Debug)]
 pub struct FitOptions {
-    /// The optimiser's budget, in replays of the fit windows.
+    /// The optimiser's budget, in predictions of the recording (each one or two replays of it:
+    /// [`predict::delay_steps`]).
     pub max_evals: usize,
     /// Every this-many-th window is held out of the fit (and the errors reported on them).
     pub holdout_every: usize,
-    /// The predictor twin's seed (its command jitter's draws).
+    /// The optimiser's seed (CMA-ES's draws; the predictor twin draws nothing).
     pub seed: u64,
     /// Parameters to fit, by name (empty: every one the robot has).
     pub only: Vec<String>,
@@ -39,7 +46,7 @@ pub struct FitOptions {
 
 impl Default for FitOptions {
     fn default() -> Self {
-        Self { max_evals: 1200, holdout_every: 4, seed: 7, only: Vec::new() }
+        Self { max_evals: 700, holdout_every: 4, seed: 7, only: Vec::new() }
     }
 }
 
@@ -108,7 +115,7 @@ impl Fitter {
     /// Checks the recording against the twin of `config` and `model` (nominal) and cuts it
     /// into windows.
     pub fn new(rec: &Recording, config: &TwinConfig, model: &RobotModel, options: FitOptions) -> Result<Self, SimError> {
-        let windows = problem::windows(rec, config, model, options.holdout_every)?;
+        let mut windows = problem::windows(rec, config, model, options.holdout_every)?;
         for name in &options.only {
             if !PARAMS.iter().any(|p| p.name == name) {
                 let known: Vec<&str> = PARAMS.iter().map(|p| p.name).collect();
@@ -118,8 +125,10 @@ impl Fitter {
         let active: Vec<usize> =
             (0..PARAMS.len()).filter(|&i| PARAMS[i].applies(config, model) && (options.only.is_empty() || options.only.iter().any(|n| n == PARAMS[i].name))).collect();
         let nominal = active.iter().map(|&i| PARAMS[i].get(config, model)).collect();
-        let commands = rec.rows.iter().map(|r| r.cmd.targets).collect();
-        Ok(Self { windows, commands, config: problem::predictor_config(config, options.seed), model: model.clone(), active, nominal, options })
+        let commands: Vec<_> = rec.rows.iter().map(|r| r.cmd.targets).collect();
+        let predictor = predict::predictor_config(config, options.seed);
+        predict::measure_spread(&mut windows, &commands, &predictor, model, SPREAD_DRAWS)?;
+        Ok(Self { windows, commands, config: predictor, model: model.clone(), active, nominal, options })
     }
 
     /// The twin at optimiser coordinates `x` (one per active parameter; 0 = nominal).
@@ -138,7 +147,7 @@ impl Fitter {
     /// Predictions of the windows (the held-out ones, or the fitted ones) at `x`.
     pub fn predict(&self, x: &[f64], held_out: bool) -> Result<(Vec<&Window>, Vec<Vec<Measured>>), SimError> {
         let (config, model) = self.candidate(x);
-        let predicted = problem::predict(&self.windows, &self.commands, &config, &model)?;
+        let predicted = predict::predict(&self.windows, &self.commands, &config, &model)?;
         Ok(self.windows.iter().zip(predicted).filter(|(w, _)| w.held_out == held_out).unzip())
     }
 

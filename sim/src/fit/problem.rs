@@ -1,12 +1,12 @@
 //! A recording as a fitting problem: its checks, its prediction windows (one per segment of the
 //! script, each starting in the rest at its beginning, its pose measured from there: multiple
-//! shooting, so drift cannot pile up), and the replay of the recording's commands in a twin,
-//! compared window by window, signal by signal, with what was measured.
+//! shooting, so drift cannot pile up), and a prediction of them (`fit::predict`) compared
+//! window by window, signal by signal, with what was measured.
 
 use quaid_robot::recording::Recording;
 use quaid_robot::{InterventionKind, NUM_SERVOS};
 
-use crate::{RobotModel, SimError, Twin, TwinConfig};
+use crate::{RobotModel, SimError, TwinConfig};
 
 /// Control periods of rest averaged for a window's starting joint angles.
 const START_AVERAGE: usize = 5;
@@ -59,12 +59,18 @@ pub struct Window {
     pub start_targets: [f32; NUM_SERVOS],
     pub rows: Vec<Measured>,
     pub held_out: bool,
+    /// Per signal, how far the twin's own draws of the command timing spread in this window:
+    /// half the mean square by which two draws differ (`fit::predict::measure_spread`; 0 until
+    /// measured).
+    pub spread: [f64; 4],
 }
 
-/// Squared errors summed per signal, with their counts.
+/// Squared errors summed per signal, with their counts; and weighted by each window's spread
+/// ([`weight`]), what the objective counts.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct ErrorSums {
     pub sum_sq: [f64; 4],
+    pub weighted_sq: [f64; 4],
     pub count: [usize; 4],
 }
 
@@ -74,14 +80,16 @@ impl ErrorSums {
         std::array::from_fn(|s| if self.count[s] > 0 { (self.sum_sq[s] / self.count[s] as f64).sqrt() } else { 0.0 })
     }
 
-    /// The objective: the sum over signals of (rms / scale)².
+    /// The objective: the sum over signals of their weighted mean squares over scale².
     pub fn objective(&self) -> f64 {
-        self.rms().iter().zip(SIGNALS).map(|(r, (_, _, scale))| (r / scale).powi(2)).sum()
+        (0..4).filter(|&s| self.count[s] > 0).map(|s| self.weighted_sq[s] / self.count[s] as f64 / SIGNALS[s].2.powi(2)).sum()
     }
 
-    fn add(&mut self, other: &ErrorSums) {
+    /// Adds `other`'s sums to these.
+    pub fn add(&mut self, other: &ErrorSums) {
         for s in 0..4 {
             self.sum_sq[s] += other.sum_sq[s];
+            self.weighted_sq[s] += other.weighted_sq[s];
             self.count[s] += other.count[s];
         }
     }
@@ -96,7 +104,7 @@ impl ErrorSums {
 pub const SMOOTHING: usize = 5;
 
 /// Centred moving averages of every signal over `m` periods (poses over the frames present).
-fn smooth(rows: &mut [Measured], m: usize) {
+pub(super) fn smooth(rows: &mut [Measured], m: usize) {
     if m <= 1 {
         return;
     }
@@ -115,7 +123,7 @@ fn smooth(rows: &mut [Measured], m: usize) {
 }
 
 /// Body position and orientation (roll, pitch, yaw) of a mocap frame.
-fn pose6(position: [f32; 3], q: [f32; 4]) -> [f32; 6] {
+pub(super) fn pose6(position: [f32; 3], q: [f32; 4]) -> [f32; 6] {
     let [w, x, y, z] = q;
     let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
     let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
@@ -123,7 +131,7 @@ fn pose6(position: [f32; 3], q: [f32; 4]) -> [f32; 6] {
     [position[0], position[1], position[2], roll, pitch, yaw]
 }
 
-fn relative(p: [f32; 6], start: [f32; 6]) -> [f32; 6] {
+pub(super) fn relative(p: [f32; 6], start: [f32; 6]) -> [f32; 6] {
     let wrap = |a: f32| (a + std::f32::consts::PI).rem_euclid(2.0 * std::f32::consts::PI) - std::f32::consts::PI;
     std::array::from_fn(|i| if i < 3 { p[i] - start[i] } else { wrap(p[i] - start[i]) })
 }
@@ -225,75 +233,12 @@ pub fn windows(rec: &Recording, config: &TwinConfig, model: &RobotModel, holdout
             start_targets: before[START_AVERAGE - 1].cmd.targets,
             rows,
             held_out: holdout_every > 0 && index % holdout_every == 1,
+            spread: [0.0; 4],
         });
         start = end;
     }
     if out.iter().filter(|w| !w.held_out).count() < 2 || out.iter().all(|w| !w.held_out) {
         return Err(bad(format!("only {} window(s) start from rest: a fit needs segments that begin standing still (the excitation script's rest_s)", out.len())));
-    }
-    Ok(out)
-}
-
-/// The twin a fit predicts with: `config` with the measurement noise off and no domain
-/// randomization (a prediction is of the mean; its commands' timing too: [`Twin::set_mean_timing`]).
-pub fn predictor_config(config: &TwinConfig, seed: u64) -> TwinConfig {
-    let mut c = config.clone();
-    c.seed = seed;
-    c.domain_rand.enabled = false;
-    c.servo_link.readback_noise_rad = 0.0;
-    c.mocap.position_noise_m = 0.0;
-    c.mocap.orientation_noise_rad = 0.0;
-    c.mocap.dropout_probability = 0.0;
-    c.imu.enabled = false;
-    c.range.enabled = false;
-    c
-}
-
-/// Replays a recording's `commands` (one per row) in one twin of `config` and `model`, from the
-/// first window's start (put down there, as measured) to the end of the last: each window's
-/// prediction, in the order and units of [`Measured`], its pose relative to where the twin was
-/// at the window's start. The twin goes on from window to window, as the robot did: how a
-/// standing robot's weight rests on its four feet depends on how it got there (friction holds
-/// what the legs did before), which a twin put down afresh at each window does not know
-/// (measured on a twin's recording at the true parameters, noise and jitter off, with the
-/// twin's own timing: the objective 0.85 put down per window, 0.03 carried on).
-pub fn predict(windows: &[Window], commands: &[[f32; NUM_SERVOS]], config: &TwinConfig, model: &RobotModel) -> Result<Vec<Vec<Measured>>, SimError> {
-    let mut out: Vec<Vec<Measured>> = windows.iter().map(|w| Vec::with_capacity(w.rows.len())).collect();
-    let Some(first) = windows.first() else { return Ok(out) };
-    let mut twin = Twin::new(config.clone(), model.clone())?;
-    twin.set_mean_timing(true);
-    let [x, y, yaw] = first.start_xy_yaw;
-    twin.put_down(x, y, yaw, first.start_joints_rad, first.start_targets)?;
-    let calib = &model.config.joints;
-    let end = windows.iter().map(|w| w.first_row + w.rows.len()).max().unwrap_or(0).min(commands.len());
-    let mut current = 0;
-    let (mut start, mut last_pose) = ([0.0; 6], None);
-    for (k, targets) in commands.iter().enumerate().take(end).skip(first.first_row) {
-        if windows.get(current + 1).is_some_and(|w| w.first_row <= k) {
-            current += 1;
-        }
-        let w = &windows[current];
-        if k == w.first_row {
-            // The twin's own mocap is noiseless: its pose relative to its first frame here.
-            let t = twin.truth();
-            (start, last_pose) = (pose6(t.position_m, t.quat_wxyz), None);
-        }
-        twin.command(&quaid_robot::ServoCommand { seq: k as u64 + 1, t_us: 0, targets: *targets })?;
-        let step = twin.advance();
-        if k < w.first_row + w.rows.len() {
-            if let Some(m) = step.mocap.last() {
-                last_pose = Some(relative(pose6(m.position_m, m.quat_wxyz), start));
-            }
-            out[current].push(Measured {
-                targets: *targets,
-                joints_rad: std::array::from_fn(|i| crate::protocol::joint(&calib[i]).angle(step.telemetry.positions[i])),
-                current_a: step.telemetry.current_a,
-                pose: last_pose,
-            });
-        }
-    }
-    for rows in &mut out {
-        smooth(rows, SMOOTHING);
     }
     Ok(out)
 }
@@ -309,6 +254,18 @@ fn current_offsets(window: &Window, predicted: &[Measured]) -> [f64; NUM_SERVOS]
     let pairs: Vec<_> = window.rows.iter().zip(predicted).skip(SETTLE_STEPS).collect();
     let n = pairs.len().max(1) as f64;
     std::array::from_fn(|i| pairs.iter().map(|(m, p)| f64::from(p.current_a[i] - m.current_a[i])).sum::<f64>() / n)
+}
+
+/// How much a window's errors of signal `s` count: 1 where the twin's timing draws agree,
+/// less where they spread ([`Window::spread`]): scale² / (scale² + spread). A twin's prediction
+/// of the mean cannot follow one draw there, and fitting to it would fit the draw. Measured
+/// (seed 1 of `fit_recovery --seeds`, at the true parameters): the body's position in a gait
+/// bout 4–11 mm off the recording where every other window's is 0.3–0.9 mm off, further than the
+/// nominal twin's (1.2–4.8 mm), and a mean over four random-timing replays is as far (the
+/// objective 3.58 against 3.64): that recording's gait is chaotic in its timing.
+pub fn weight(window: &Window, s: usize) -> f64 {
+    let scale_sq = SIGNALS[s].2.powi(2);
+    scale_sq / (scale_sq + window.spread[s])
 }
 
 /// The errors of a prediction against what was measured, per signal.
@@ -331,6 +288,7 @@ pub fn errors(window: &Window, predicted: &[Measured]) -> ErrorSums {
             e.count[3] += 3;
         }
     }
+    e.weighted_sq = std::array::from_fn(|s| e.sum_sq[s] * weight(window, s));
     e
 }
 
@@ -345,6 +303,7 @@ pub fn residuals(windows: &[&Window], predicted: &[Vec<Measured>], total: &Error
     let mut r = Vec::new();
     for (w, pred) in windows.iter().zip(predicted) {
         let offset = current_offsets(w, pred);
+        let weight: [f64; 4] = std::array::from_fn(|s| weight[s] * self::weight(w, s).sqrt());
         for (m, p) in w.rows.iter().zip(pred).skip(SETTLE_STEPS) {
             for i in 0..NUM_SERVOS {
                 r.push(f64::from(p.joints_rad[i] - m.joints_rad[i]) * weight[0]);

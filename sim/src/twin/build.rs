@@ -95,13 +95,13 @@ impl Twin {
             world,
             trim_error_rad,
             command_latency_s,
+            command_delay_s: None,
             imu,
             range,
             stand_rad,
             nominal_height_m,
             loads: [ServoLoad::default(); NUM_SERVOS],
             supply_v: rated_v,
-            mean_timing: false,
             state: TwinState {
                 streams: Streams {
                     command: stream(seed, 1),

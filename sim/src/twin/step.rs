@@ -21,13 +21,12 @@ impl Twin {
             )));
         }
         let c = &self.config.servo_link;
-        let jitter = if self.mean_timing {
-            f64::from(c.jitter_s) / 2.0 + f64::from(self.config.physics.dt_s()) / 2.0
-        } else {
-            f64::from(c.jitter_s) * self.state.streams.command.random::<f64>()
+        let due_s = match self.command_delay_s {
+            Some(delay) => self.state.time_s + delay,
+            None => self.state.time_s + self.command_latency_s + f64::from(c.jitter_s) * self.state.streams.command.random::<f64>(),
         };
         // PWM frames go out in order: a command never overtakes the one before it.
-        let apply_at_s = (self.state.time_s + self.command_latency_s + jitter).max(self.state.last_scheduled_s);
+        let apply_at_s = due_s.max(self.state.last_scheduled_s);
         self.state.last_scheduled_s = apply_at_s;
         self.state.pending.push_back(PendingCommand { apply_at_s, seq: cmd.seq, targets: cmd.targets });
         Ok(())
@@ -60,8 +59,6 @@ impl Twin {
         let mut supply_v = f32::INFINITY;
         for _ in 0..substeps {
             self.apply_due_commands();
-            // Mean timing: a command due within this step, and how far into it.
-            let split = self.mean_timing.then(|| self.take_due_within(dt)).flatten();
             let states = self.world.joint_states();
             // The rectangular envelope's supply is ideal: always the rated voltage.
             let v = supply.as_ref().map_or(rated_v, |s| s.voltage_at(self.state.supply_current_a));
@@ -80,11 +77,7 @@ impl Twin {
                     current += servo.params.idle_current_a;
                     continue;
                 }
-                let (setpoint, rate) = if self.mean_timing {
-                    servo.advance_smooth(dt, scale, split.as_ref().map(|(at, targets)| (*at, targets[i])))
-                } else {
-                    servo.advance_at(dt, scale)
-                };
+                let (setpoint, rate) = servo.advance_at(dt, scale);
                 let trim = self.trim_error_rad[i];
                 let (q, qd) = (states[i].0 - trim, states[i].1);
                 let limit = servo.drive_limit_nm(scale);
@@ -147,14 +140,6 @@ impl Twin {
         let mut mocap = Vec::new();
         self.state.mocap.deliver(self.state.time_s, &mut mocap);
         StepOutput { telemetry, mocap, interventions }
-    }
-
-    /// The newest command due before the end of the step beginning now, taken off the queue:
-    /// the fraction of the step at which it arrives and its targets as servo angles.
-    fn take_due_within(&mut self, dt: f32) -> Option<(f32, [f32; NUM_SERVOS])> {
-        let cmd = self.pop_due_before(self.state.time_s + f64::from(dt) - 2e-9)?;
-        let at = ((cmd.apply_at_s - self.state.time_s) / f64::from(dt)).clamp(0.0, 1.0) as f32;
-        Some((at, std::array::from_fn(|i| crate::protocol::joint(&self.model.config.joints[i]).angle(cmd.targets[i]))))
     }
 
     fn apply_due_commands(&mut self) {

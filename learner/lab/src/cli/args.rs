@@ -260,8 +260,8 @@ pub struct FitArgs {
     /// Output folder (default: fit-<recording's name> beside the recording).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// The optimiser's budget, in replays of the recording.
-    #[arg(long, default_value_t = 1200)]
+    /// The optimiser's budget, in predictions of the recording (each one or two replays of it).
+    #[arg(long, default_value_t = 700)]
     pub evals: usize,
     /// Fit only these parameters (comma-separated names, as the report lists them).
     #[arg(long, value_delimiter = ',')]

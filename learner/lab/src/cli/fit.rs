@@ -79,7 +79,7 @@ pub fn fit(args: FitArgs) -> Result<()> {
     let options = FitOptions { max_evals: args.evals, only: args.only.clone(), ..FitOptions::default() };
     let fitter = Fitter::new(&rec, &twin, &model, options)?;
     eprintln!(
-        "fitting {} windows ({} held out) of {:.0} s to the twin of robot `{}`, ≤ {} replays, on {} threads",
+        "fitting {} windows ({} held out) of {:.0} s to the twin of robot `{}`, ≤ {} predictions, on {} threads",
         fitter.windows.len(),
         fitter.windows.iter().filter(|w| w.held_out).count(),
         rec.rows.len() as f64 * rec.header.control_period_s,
@@ -91,7 +91,7 @@ pub fn fit(args: FitArgs) -> Result<()> {
     let (report, x) = fitter.run(&mut |p| {
         if p.evaluations >= shown + 100 {
             shown = p.evaluations;
-            eprintln!("  {:>5} replays, best objective {:.3}, {:.0} s", p.evaluations, p.best, p.seconds);
+            eprintln!("  {:>5} predictions, best objective {:.3}, {:.0} s", p.evaluations, p.best, p.seconds);
         }
     })?;
     let (fitted, fitted_model) = fitter.fitted_twin(&x, &twin);

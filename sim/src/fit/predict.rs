@@ -1,0 +1,169 @@
+//! The fit's prediction of a recording: its commands replayed in the twin, carried from window
+//! to window, as the mean over the command timing's jitter; and how far the twin's own timing
+//! draws spread in each window.
+
+use quaid_robot::NUM_SERVOS;
+
+use super::problem::{ErrorSums, Measured, SMOOTHING, Window, errors, pose6, relative, smooth};
+use crate::{RobotModel, SimError, Twin, TwinConfig};
+
+/// The twin a fit predicts with: `config` with the measurement noise off and no domain
+/// randomization (a prediction is of the mean; its commands' timing too: [`predict`]).
+pub fn predictor_config(config: &TwinConfig, seed: u64) -> TwinConfig {
+    let mut c = config.clone();
+    c.seed = seed;
+    c.domain_rand.enabled = false;
+    c.servo_link.readback_noise_rad = 0.0;
+    c.mocap.position_noise_m = 0.0;
+    c.mocap.orientation_noise_rad = 0.0;
+    c.mocap.dropout_probability = 0.0;
+    c.imu.enabled = false;
+    c.range.enabled = false;
+    c
+}
+
+/// Replays a recording's `commands` (one per row) in one twin of `config` and `model`, from the
+/// first window's start (put down there, as measured) to the end of the last: each window's
+/// prediction, in the order and units of [`Measured`], its pose relative to where the twin was
+/// at the window's start. The twin goes on from window to window, as the robot did: how a
+/// standing robot's weight rests on its four feet depends on how it got there (friction holds
+/// what the legs did before), which a twin put down afresh at each window does not know
+/// (measured on a twin's recording at the true parameters, noise and jitter off, with the
+/// twin's own timing: the objective 0.85 put down per window, 0.03 carried on).
+///
+/// The prediction is of the mean over the command timing's jitter: the weighted mean of one
+/// replay per delay of [`delay_steps`] (every command acted on after it), continuous in the
+/// latency (the weights are). Measured against the twin's own timing law applied at the mean
+/// delay within a physics step (the predictor before): the objective at the truth, at four
+/// latencies 2.5 ms apart, 1.1–2.6 and lowest at the truth, where that law's was 2.0–6.2 and
+/// lowest wherever the mean delay fell on a step (a saturated servo loop turns a command half a
+/// step in into most of a step's full torque); the twin's physics step split at the mean
+/// delay was worse still (3–8: rapier's contacts do not take a step of another length quietly).
+/// Every command on one delay is not quite the robot, whose commands each draw their own: on
+/// seed 2 of `fit_recovery --seeds` the mean of eight random-timing replays puts the truth at
+/// 0.91 and this predictor's fit at 1.03, this predictor 1.41 and 1.10. But two random-timing
+/// replays (the same draws for every candidate, the square of half their difference taken out
+/// as the error their mean makes) were worse fits than this one (seed 1: body mass −15 %
+/// against −9 %; seed 2: the fit's objective 0.62 against the truth's 0.96), too noisy a mean
+/// for a fit of ten parameters, and more draws cost more than the fit's time allows.
+pub fn predict(windows: &[Window], commands: &[[f32; NUM_SERVOS]], config: &TwinConfig, model: &RobotModel) -> Result<Vec<Vec<Measured>>, SimError> {
+    let mut mean: Option<Vec<Vec<Measured>>> = None;
+    let mut weight_so_far = 0.0;
+    for (delay_s, w) in delay_steps(config) {
+        let replayed = replay(windows, commands, config, model, Some(delay_s))?;
+        weight_so_far += w;
+        let Some(mean) = &mut mean else {
+            mean = Some(replayed);
+            continue;
+        };
+        // A running mean: the weight of what is in it against this replay's.
+        let f = (w / weight_so_far) as f32;
+        for (m, r) in mean.iter_mut().flatten().zip(replayed.iter().flatten()) {
+            let mix = |a: &mut f32, b: f32| *a += f * (b - *a);
+            for i in 0..NUM_SERVOS {
+                mix(&mut m.joints_rad[i], r.joints_rad[i]);
+                mix(&mut m.current_a[i], r.current_a[i]);
+            }
+            match (&mut m.pose, r.pose) {
+                (Some(a), Some(b)) => a.iter_mut().zip(b).for_each(|(a, b)| mix(a, b)),
+                (a @ None, b) => *a = b,
+                _ => {}
+            }
+        }
+    }
+    let mut out = mean.unwrap_or_else(|| windows.iter().map(|_| Vec::new()).collect());
+    for rows in &mut out {
+        smooth(rows, SMOOTHING);
+    }
+    Ok(out)
+}
+
+/// The command delays the prediction averages over (seconds after a command's arrival, each a
+/// whole number of physics steps) and their weights. The twin acts on a command at the first
+/// physics step after its latency plus a uniform jitter, so the delay is one of the steps the
+/// jitter spans, with mean `latency + jitter/2 + dt/2` (commands arrive on a step); the two
+/// steps either side of that mean, weighted so that their mean is it, predict as well as the
+/// whole spread (measured, the objective at the truth at four latencies, 20 ms jitter: 1.08,
+/// 2.58, 2.02, 1.62 against 1.08, 2.58, 2.00, 1.61 over the three steps it spans) at two replays
+/// instead of three, one where the mean falls on a step. Without jitter, the one step.
+pub fn delay_steps(config: &TwinConfig) -> Vec<(f64, f64)> {
+    let dt = f64::from(config.physics.dt_s());
+    let (lat, jit) = (f64::from(config.servo_link.latency_s), f64::from(config.servo_link.jitter_s));
+    if jit <= 0.0 {
+        return vec![((lat / dt - 1e-9).ceil().max(0.0) * dt, 1.0)];
+    }
+    let mean = (lat + jit / 2.0 + dt / 2.0) / dt;
+    let (lo, w) = (mean.floor(), mean.fract());
+    [(lo * dt, 1.0 - w), ((lo + 1.0) * dt, w)].into_iter().filter(|(_, w)| *w > 1e-9).collect()
+}
+
+/// One replay of the recording (see [`predict`]) with every command acted on `delay_s` after
+/// it arrives (none: after the twin's latency and a draw of its jitter); not yet smoothed.
+fn replay(windows: &[Window], commands: &[[f32; NUM_SERVOS]], config: &TwinConfig, model: &RobotModel, delay_s: Option<f64>) -> Result<Vec<Vec<Measured>>, SimError> {
+    let mut out: Vec<Vec<Measured>> = windows.iter().map(|w| Vec::with_capacity(w.rows.len())).collect();
+    let Some(first) = windows.first() else { return Ok(out) };
+    let mut twin = Twin::new(config.clone(), model.clone())?;
+    twin.set_command_delay(delay_s);
+    let [x, y, yaw] = first.start_xy_yaw;
+    twin.put_down(x, y, yaw, first.start_joints_rad, first.start_targets)?;
+    let calib = &model.config.joints;
+    let end = windows.iter().map(|w| w.first_row + w.rows.len()).max().unwrap_or(0).min(commands.len());
+    let mut current = 0;
+    let (mut start, mut last_pose) = ([0.0; 6], None);
+    for (k, targets) in commands.iter().enumerate().take(end).skip(first.first_row) {
+        if windows.get(current + 1).is_some_and(|w| w.first_row <= k) {
+            current += 1;
+        }
+        let w = &windows[current];
+        if k == w.first_row {
+            // The twin's own mocap is noiseless: its pose relative to its first frame here.
+            let t = twin.truth();
+            (start, last_pose) = (pose6(t.position_m, t.quat_wxyz), None);
+        }
+        twin.command(&quaid_robot::ServoCommand { seq: k as u64 + 1, t_us: 0, targets: *targets })?;
+        let step = twin.advance();
+        if k < w.first_row + w.rows.len() {
+            if let Some(m) = step.mocap.last() {
+                last_pose = Some(relative(pose6(m.position_m, m.quat_wxyz), start));
+            }
+            out[current].push(Measured {
+                targets: *targets,
+                joints_rad: std::array::from_fn(|i| crate::protocol::joint(&calib[i]).angle(step.telemetry.positions[i])),
+                current_a: step.telemetry.current_a,
+                pose: last_pose,
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// Measures each window's [`Window::spread`]: `draws` replays of the recording in a twin of
+/// `config` and `model` with its own random command timing, one seed each, compared pairwise.
+pub fn measure_spread(windows: &mut [Window], commands: &[[f32; NUM_SERVOS]], config: &TwinConfig, model: &RobotModel, draws: usize) -> Result<(), SimError> {
+    let replays: Vec<Result<Vec<Vec<Measured>>, SimError>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..draws as u64)
+            .map(|j| {
+                let mut c = config.clone();
+                c.seed = c.seed.wrapping_add(1 + j);
+                let windows = &*windows;
+                scope.spawn(move || replay(windows, commands, &c, model, None))
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().expect("a replay does not panic")).collect()
+    });
+    let mut replays = replays.into_iter().collect::<Result<Vec<_>, _>>()?;
+    for r in replays.iter_mut().flatten() {
+        smooth(r, SMOOTHING);
+    }
+    for (k, w) in windows.iter_mut().enumerate() {
+        let mut sums = ErrorSums::default();
+        for a in 0..replays.len() {
+            for b in a + 1..replays.len() {
+                let drawn = Window { rows: replays[a][k].clone(), spread: [0.0; 4], ..w.clone() };
+                sums.add(&errors(&drawn, &replays[b][k]));
+            }
+        }
+        w.spread = std::array::from_fn(|s| if sums.count[s] > 0 { sums.sum_sq[s] / sums.count[s] as f64 / 2.0 } else { 0.0 });
+    }
+    Ok(())
+}
