@@ -75,7 +75,27 @@ fn the_quick_experiment_writes_every_artefact_and_continues_where_it_stopped() {
     assert!(String::from_utf8_lossy(&stdout).contains("3 of 3 runs"), "{}", String::from_utf8_lossy(&stdout));
     assert_eq!(std::fs::read_to_string(out.join("results.csv")).unwrap(), results);
     assert_eq!(std::fs::metadata(&kept).unwrap().modified().unwrap(), kept_time);
-    std::fs::remove_dir_all(out).ok();
+
+    // Across machines: `--list` prints one command per run; two shards into two folders, their
+    // runs copied into one and reported, make the same report as the one unsharded run.
+    let listed = String::from_utf8(quaid(&["experiment", "--quick", "--list", "--out", "OUT"]).stdout).unwrap();
+    let commands: Vec<&str> = listed.lines().collect();
+    assert_eq!(commands.len(), 3, "{listed}");
+    assert!(commands[1].ends_with("--quick --out OUT --shard 2/3"), "{listed}");
+    let (a, b) = (tmp("experiment-shard-a"), tmp("experiment-shard-b"));
+    quaid(&["experiment", "--quick", "--shard", "1/2", "--out", a.to_str().unwrap()]);
+    quaid(&["experiment", "--quick", "--shard", "2/2", "--out", b.to_str().unwrap()]);
+    assert!(a.join("runs/normal/seed0").is_dir() && a.join("runs/yaw/seed0").is_dir() && !a.join("runs/uniform").exists());
+    assert!(b.join("runs/uniform/seed0").is_dir() && !b.join("runs/normal").exists());
+    let copied = std::process::Command::new("cp").args(["-r", b.join("runs/uniform").to_str().unwrap(), a.join("runs").to_str().unwrap()]).status().unwrap();
+    assert!(copied.success());
+    quaid(&["experiment", "--quick", "--report", "--out", a.to_str().unwrap()]);
+    assert_eq!(std::fs::read_to_string(a.join("results.csv")).unwrap(), results, "the merged shards' report");
+    let bad = Command::new(env!("CARGO_BIN_EXE_quaid")).args(["experiment", "--quick", "--shard", "3/2"]).output().unwrap();
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("is not a shard"));
+    for dir in [out, a, b] {
+        std::fs::remove_dir_all(dir).ok();
+    }
 }
 
 #[test]

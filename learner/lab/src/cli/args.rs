@@ -51,9 +51,18 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
         /// Only redraw the report from the runs finished so far (validating those not yet
-        /// validated); train nothing. Safe while the experiment runs.
+        /// validated); train nothing. Safe while the experiment runs, and how shards are merged:
+        /// copy their `runs/` folders into one output folder and report it.
         #[arg(long)]
         report: bool,
+        /// Run only share K of N (`--shard 2/4`): every N-th run from the K-th, in the order
+        /// `--list` prints them (deterministic: the same share on every machine).
+        #[arg(long, value_parser = parse_shard)]
+        shard: Option<(usize, usize)>,
+        /// Print one `quaid experiment … --shard K/N` command per run, for a scheduler (a Slurm
+        /// array, GNU parallel) to spread over machines; train nothing.
+        #[arg(long, conflicts_with_all = ["shard", "report"])]
+        list: bool,
     },
     /// Drive the robot (the twin, or the hardware through the same [link]) through the
     /// excitation script and write a recording for `quaid fit`.
@@ -269,4 +278,15 @@ pub struct FitArgs {
     /// Print the report's numbers as JSON (before_error, after_error, params).
     #[arg(long)]
     pub json: bool,
+}
+
+/// `K/N` with 1 ≤ K ≤ N.
+fn parse_shard(text: &str) -> Result<(usize, usize), String> {
+    let bad = || format!("`{text}` is not a shard: K/N with 1 ≤ K ≤ N, e.g. 2/4");
+    let (k, n) = text.split_once('/').ok_or_else(bad)?;
+    let (k, n): (usize, usize) = (k.trim().parse().map_err(|_| bad())?, n.trim().parse().map_err(|_| bad())?);
+    if k == 0 || k > n {
+        return Err(bad());
+    }
+    Ok((k, n))
 }

@@ -42,6 +42,6 @@ pub fn dispatch(command: Command) -> Result<()> {
         Command::Validate(args) => validate(args),
         Command::Record(args) => fit::record(args),
         Command::Fit(args) => fit::fit(args),
-        Command::Experiment { config, quick, out, report } => experiment(&config, quick, out, report),
+        Command::Experiment { config, quick, out, report, shard, list } => experiment(&config, quick, out, report, shard, list),
     }
 }

@@ -7,9 +7,18 @@ use anyhow::{Context, Result};
 use super::show::count;
 use super::signals::stop_on_signals;
 
-pub fn experiment(path: &std::path::Path, quick: bool, out: Option<PathBuf>, report: bool) -> Result<()> {
+pub fn experiment(path: &std::path::Path, quick: bool, out: Option<PathBuf>, report: bool, shard: Option<(usize, usize)>, list: bool) -> Result<()> {
     let (config, base_dir) = quaid_lab::experiment::ExperimentConfig::load(path)?;
     let out = out.unwrap_or_else(|| PathBuf::from(format!("runs/experiment-{}{}", config.name, if quick { "-quick" } else { "" })));
+    if list {
+        let runs = config.strategies.len() * if quick { config.quick.seeds.len() } else { config.seeds.len() };
+        let quick = if quick { " --quick" } else { "" };
+        for k in 1..=runs {
+            println!("quaid experiment --config {}{quick} --out {} --shard {k}/{runs}", path.display(), out.display());
+        }
+        eprintln!("then copy every machine's {0}/runs/ into one {0}/runs/ and run: quaid experiment --config {1}{quick} --report --out {0}", out.display(), path.display());
+        return Ok(());
+    }
     if report {
         let done = quaid_lab::experiment::report_only(&config, &base_dir, &out, quick)?;
         let seeds = if quick { config.quick.seeds.len() } else { config.seeds.len() };
@@ -18,7 +27,7 @@ pub fn experiment(path: &std::path::Path, quick: bool, out: Option<PathBuf>, rep
     }
     let seeds = if quick { config.quick.seeds.len() } else { config.seeds.len() };
     eprintln!("experiment `{}`{}: {} strategies × {} seeds, {} at a time, into {}", config.name, if quick { " (quick)" } else { "" }, config.strategies.len(), seeds, config.jobs, out.display());
-    let results = quaid_lab::experiment::run(&config, &base_dir, &out, quick, Some(stop_on_signals()?))?;
+    let results = quaid_lab::experiment::run(&config, &base_dir, &out, quick, shard, Some(stop_on_signals()?))?;
     println!("{} runs trained and validated; the report: {}", results.len(), out.join("summary.md").display());
     Ok(())
 }

@@ -28,9 +28,11 @@ use crate::plot::draw_curve;
 use crate::twin::{open_env, twin_config};
 use crate::validate::{Validation, validate_policy};
 
-/// Runs (or continues) the experiment into `out`; returns every run's result. Setting `stop`
-/// stops the runs in flight cleanly and starts no more (run the same command to continue).
-pub fn run(config: &ExperimentConfig, base_dir: &Path, out: &Path, quick: bool, stop: Option<Arc<AtomicBool>>) -> Result<Vec<RunResult>> {
+/// Runs (or continues) the experiment into `out`; returns every run's result. `shard` (K, N)
+/// runs only every N-th run from the K-th (1-based), strategies by seeds in the file's order.
+/// Setting `stop` stops the runs in flight cleanly and starts no more (run the same command to
+/// continue).
+pub fn run(config: &ExperimentConfig, base_dir: &Path, out: &Path, quick: bool, shard: Option<(usize, usize)>, stop: Option<Arc<AtomicBool>>) -> Result<Vec<RunResult>> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     std::fs::write(out.join("experiment.toml"), toml::to_string(config)?).context("saving the experiment file")?;
     let seeds = if quick { &config.quick.seeds } else { &config.seeds };
@@ -40,6 +42,10 @@ pub fn run(config: &ExperimentConfig, base_dir: &Path, out: &Path, quick: bool, 
             // Configurations are checked before anything trains.
             tasks.push_back((strategy.clone(), seed, config.train_config(base_dir, strategy, seed, quick)?));
         }
+    }
+    if let Some((k, n)) = shard {
+        ensure!((1..=n).contains(&k), "shard {k}/{n}: K must be within 1..=N");
+        tasks = tasks.into_iter().enumerate().filter(|(i, _)| i % n == k - 1).map(|(_, t)| t).collect();
     }
     let total = tasks.len();
     let bars = MultiProgress::new();
