@@ -73,6 +73,23 @@ impl Broker {
         Self::launch_with(false, &acl, users, "use_username_as_clientid true\n")
     }
 
+    /// Two brokers joined by a bridge (every `quaid/#` topic both ways, QoS 1): the first as
+    /// [`Broker::start`] with a `bridge` user (read and write on `quaid/#`), the second the same,
+    /// connecting to the first as that user. A robot on one and a trainer on the other talk
+    /// through both.
+    pub fn start_bridged() -> (Self, Self) {
+        let acl = format!("{ACL}\nuser bridge\ntopic readwrite quaid/#\n");
+        let users = [USERS.as_slice(), &["bridge"]].concat();
+        let first = Self::launch_with(false, &acl, &users, "");
+        let bridge = format!(
+            "connection bridge-to-first\naddress 127.0.0.1:{}\nremote_username bridge\nremote_password {}\nremote_clientid bridge\ntopic quaid/# both 1\ncleansession true\n",
+            first.port,
+            password("bridge")
+        );
+        let second = Self::launch_with(false, ACL, &USERS, &bridge);
+        (first, second)
+    }
+
     /// The same with TLS only (mqtts://), with a throw-away CA made by `openssl`.
     pub fn start_tls() -> Self {
         Self::launch(true)

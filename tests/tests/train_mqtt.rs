@@ -42,6 +42,26 @@ fn training_through_mosquitto_to_the_twin_is_the_in_process_run() {
     }
 }
 
+/// A robot on one broker and its trainer on another, the two Mosquittos joined by a bridge
+/// (how a site's broker joins a lab's): the same run as in-process.
+#[test]
+fn training_through_two_bridged_brokers_is_the_in_process_run() {
+    let config = config(TWIN_SHORT);
+    let (local, _) = twin_run(&config, "link-local-bridged");
+    let (robots, trainers) = Broker::start_bridged();
+    let device = DeviceThread::start(&robots, "bridged-0", seeded_twin(&config), Clock::Lockstep);
+    let link = LinkConfig { kind: LinkKind::Mqtt, broker: trainers.url(), robot: "bridged-0".into(), username: Some("trainer".into()), password: Some(password("trainer")), ..LinkConfig::default() };
+    let (remote, summary) = twin_run(&TrainConfig { link, ..config.clone() }, "link-bridged");
+    let report = device.stop();
+    assert!(report.status.commands.applied >= summary.steps, "{:?}", report.status.commands);
+    for file in ["episodes.csv", "updates.csv", "tests.csv"] {
+        assert_eq!(std::fs::read_to_string(local.join(file)).unwrap(), std::fs::read_to_string(remote.join(file)).unwrap(), "{file} differs between the in-process run and the bridged one");
+    }
+    for d in [local, remote] {
+        std::fs::remove_dir_all(d).ok();
+    }
+}
+
 /// The trainer rides out broker outages: Mosquitto SIGKILLed and restarted 5 times, then frozen
 /// (SIGSTOP) for 6 s, during a 20k-step run through `quaid twin`'s device loop. The run
 /// completes; each outage ends its episode (marked in episodes.csv) and nothing across a gap is
