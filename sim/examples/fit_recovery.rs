@@ -2,13 +2,14 @@
 //! perturbed by known amounts (noise and jitter on), the nominal twin fitted to it, each
 //! parameter against the truth, and the objective at the truth itself (what noise alone leaves).
 //!
-//!     cargo run --release -p quaid-sim --example fit_recovery -- [EVALS] [DIR]
+//!     cargo run --release -p quaid-sim --example fit_recovery -- [EVALS] [DIR | --noise-seed N]
 //!     cargo run --release -p quaid-sim --example fit_recovery -- EVALS --seeds 1,2,3
 //!
 //! The fixed perturbation: stall torque × 1.2, no-load speed × 0.85, body mass × 1.25, foot
-//! friction × 0.75, latency + 20 ms. With DIR it only writes that perturbed twin there
-//! (twin.toml, robot.toml, robot.urdf). With `--seeds`, perturbations drawn by seed as issue 24
-//! asks: those four by ±10–30 %, latency by +10–30 ms.
+//! friction × 0.75, latency + 20 ms, its noise and jitter drawn with seed 99 (or N). With DIR
+//! it only writes that perturbed twin there (twin.toml, robot.toml, robot.urdf). With
+//! `--seeds`, perturbations drawn by seed as issue 24 asks: those four by ±10–30 %, latency by
+//! +10–30 ms.
 use quaid_robot::excite::ExcitationConfig;
 use quaid_sim::fit::known::{self, Perturbation};
 use quaid_sim::fit::params::PARAMS;
@@ -52,8 +53,10 @@ fn main() {
         }
         return;
     }
-    let (pc, pm) = Perturbation { factors: [1.2, 0.85, 1.25, 0.75], extra_latency_s: 0.02 }.apply(&config, &model, 99);
-    if let Some(dir) = args.get(2) {
+    // `--noise-seed N`: the same perturbation recorded with other noise and jitter draws.
+    let noise_seed = args.iter().position(|a| a == "--noise-seed").and_then(|i| args.get(i + 1)?.parse().ok()).unwrap_or(99);
+    let (pc, pm) = Perturbation { factors: [1.2, 0.85, 1.25, 0.75], extra_latency_s: 0.02 }.apply(&config, &model, noise_seed);
+    if let Some(dir) = args.get(2).filter(|a| *a != "--noise-seed") {
         // The perturbed twin on disk (for `quaid record` and `quaid eval` against it).
         let path = quaid_sim::fit::write_fitted(std::path::Path::new(dir), &pc, &pm, &model, "nothing: a known perturbation of the nominal twin").unwrap();
         println!("the perturbed twin: {}", path.display());
