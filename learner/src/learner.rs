@@ -18,13 +18,15 @@ use crate::checkpoint::save_checkpoint;
 use crate::config::TrainConfig;
 use crate::record::TestRound;
 use crate::learning::{Learner, LearnerState};
+pub use crate::learning::Tally;
 use crate::replay::Replay;
 use crate::rtd3::SyncLearner;
 
 enum ToLearner {
     /// `step`: a collected step (counts toward the warm-up and `updates_per_step`); else an
     /// extra transition, only stored (a mirror image).
-    Transition { s: Vec<f32>, a: Vec<f32>, r: f32, s2: Vec<f32>, done: bool, step: bool },
+    /// `robot`: which of a fleet's robots collected it (0 in a one-robot run).
+    Transition { s: Vec<f32>, a: Vec<f32>, r: f32, s2: Vec<f32>, done: bool, step: bool, robot: u16 },
     Save { dir: PathBuf, encoder_path: PathBuf, step: u64, round: Option<TestRound>, reply: SyncSender<Result<()>> },
     SaveTraining { dir: PathBuf, reply: SyncSender<Result<LearnerState>> },
     Stop,
@@ -42,13 +44,16 @@ pub struct LearnerService {
     tx: SyncSender<ToLearner>,
     board: Board,
     device: Device,
+    tally: Arc<Mutex<Tally>>,
+    /// Updates made so far (the learner thread counts them).
+    updates: Arc<std::sync::atomic::AtomicU64>,
     /// Joins to (updates made, transitions stored).
     handle: Option<JoinHandle<Result<(u64, u64)>>>,
 }
 
 /// Sends transitions to a [`LearnerService`]; clone one for each robot loop.
 #[derive(Clone)]
-pub struct TransitionSender(SyncSender<ToLearner>);
+pub struct TransitionSender(SyncSender<ToLearner>, u16);
 
 /// A robot loop's view of the newest policy of a [`LearnerService`].
 #[derive(Clone)]
@@ -62,23 +67,51 @@ impl LearnerService {
     /// Starts the service with `td3`'s networks and an empty or filled `replay`; `seed` drives
     /// minibatch sampling and `log` receives `updates.csv` rows.
     pub fn start(td3: Td3, replay: Replay, seed: u64, log: Box<dyn Write + Send>, config: TrainConfig) -> Self {
-        Self::from_learner(SyncLearner { td3, replay, rng: ChaCha8Rng::seed_from_u64(seed), credit: 0.0, received: 0, log, config })
+        Self::from_learner(SyncLearner { td3, replay, rng: ChaCha8Rng::seed_from_u64(seed), credit: 0.0, received: 0, log, config }, Vec::new())
     }
 
-    fn from_learner(learner: SyncLearner) -> Self {
+    /// `tally`: the transitions received per robot before (a resumed fleet run's).
+    fn from_learner(learner: SyncLearner, tally: Vec<u64>) -> Self {
         let (tx, rx) = sync_channel::<ToLearner>(1 << 16);
         let device = learner.td3.device().clone();
         let board = Arc::new(Mutex::new((0, learner.td3.policy())));
-        let shared = board.clone();
+        let tally = Arc::new(Mutex::new(Tally { live: tally }));
+        let updates = Arc::new(std::sync::atomic::AtomicU64::new(learner.td3.updates()));
+        let (shared, counts, made) = (board.clone(), tally.clone(), updates.clone());
         let handle = std::thread::Builder::new()
             .name("quaid-learner".into())
-            .spawn(move || learner_thread(learner, rx, shared))
+            .spawn(move || learner_thread(learner, rx, shared, counts, made))
             .expect("spawning the learner thread");
-        Self { tx, board, device, handle: Some(handle) }
+        Self { tx, board, device, tally, updates, handle: Some(handle) }
     }
 
     pub fn sender(&self) -> TransitionSender {
-        TransitionSender(self.tx.clone())
+        TransitionSender(self.tx.clone(), 0)
+    }
+
+    /// A sender whose transitions are tagged as robot `robot`'s (a fleet's).
+    pub fn sender_for(&self, robot: u16) -> TransitionSender {
+        TransitionSender(self.tx.clone(), robot)
+    }
+
+    /// Transitions received per robot tag.
+    pub fn tally(&self) -> Tally {
+        self.tally.lock().map(|t| t.clone()).unwrap_or_else(|p| p.into_inner().clone())
+    }
+
+    /// The count [`LearnerService::tally`] reads, shared.
+    pub fn tally_handle(&self) -> Arc<Mutex<Tally>> {
+        self.tally.clone()
+    }
+
+    /// Updates made so far.
+    pub fn updates(&self) -> u64 {
+        self.updates.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// The counter of updates made, which the learner thread keeps.
+    pub fn update_counter(&self) -> Arc<std::sync::atomic::AtomicU64> {
+        self.updates.clone()
     }
 
     pub fn snapshots(&self) -> PolicySnapshots {
@@ -117,7 +150,10 @@ impl LearnerService {
     /// Stops the service; returns (updates made, transitions in the replay buffer).
     pub(crate) fn finish_counts(mut self) -> Result<(u64, u64)> {
         let _ = self.tx.send(ToLearner::Stop);
-        self.handle.take().expect("joined once").join().map_err(|_| anyhow!("the learner thread panicked"))?
+        match self.handle.take() {
+            Some(handle) => handle.join().map_err(|_| anyhow!("the learner thread panicked"))?,
+            None => Err(anyhow!("the learner thread stopped")),
+        }
     }
 
     fn join_error(&mut self) -> anyhow::Error {
@@ -141,7 +177,7 @@ impl TransitionSender {
     }
 
     fn send_as(&self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool, step: bool) -> Result<()> {
-        let msg = ToLearner::Transition { s: s.to_vec(), a: a.to_vec(), r, s2: s2.to_vec(), done, step };
+        let msg = ToLearner::Transition { s: s.to_vec(), a: a.to_vec(), r, s2: s2.to_vec(), done, step, robot: self.1 };
         self.0.send(msg).map_err(|_| anyhow!("the learner service has stopped"))
     }
 }
@@ -156,6 +192,16 @@ impl PolicySnapshots {
             self.local = shared.clone();
         }
         self.local.0
+    }
+
+    /// The newest policy (never waits for the learner).
+    pub fn newest(&mut self) -> &Actor {
+        self.refresh();
+        &self.local.1
+    }
+
+    pub fn device(&self) -> &Device {
+        &self.device
     }
 
     /// The deterministic action of the newest policy for `state`.
@@ -174,8 +220,22 @@ pub(crate) struct Concurrent {
 
 impl Concurrent {
     pub(crate) fn new(learner: SyncLearner) -> Self {
-        let service = LearnerService::from_learner(learner);
+        Self::with_tally(learner, Vec::new())
+    }
+
+    /// With the transitions received per robot before (a resumed fleet run's).
+    pub(crate) fn with_tally(learner: SyncLearner, tally: Vec<u64>) -> Self {
+        let service = LearnerService::from_learner(learner, tally);
         Self { sender: service.sender(), policy: service.snapshots(), service }
+    }
+
+    pub(crate) fn service(&self) -> &LearnerService {
+        &self.service
+    }
+
+    /// Why the learner thread stopped, where it has (with an error, or a panic).
+    pub(crate) fn failure(&mut self) -> Option<anyhow::Error> {
+        self.service.handle.as_ref().is_some_and(JoinHandle::is_finished).then(|| self.service.join_error())
     }
 }
 
@@ -205,17 +265,24 @@ impl Learner for Concurrent {
     }
 }
 
-fn learner_thread(mut l: SyncLearner, rx: Receiver<ToLearner>, board: Board) -> Result<(u64, u64)> {
+fn learner_thread(mut l: SyncLearner, rx: Receiver<ToLearner>, board: Board, tally: Arc<Mutex<Tally>>, made: Arc<std::sync::atomic::AtomicU64>) -> Result<(u64, u64)> {
     let batch = l.config.td3.batch_size;
     let warmup = l.config.run.warmup_steps as u64;
     let mut version = 0u64;
     // Handles one message; false: stop.
     let handle = |msg: ToLearner, l: &mut SyncLearner| -> bool {
         match msg {
-            ToLearner::Transition { s, a, r, s2, done, step: false } => l.replay.push(&s, &a, r, &s2, done),
-            ToLearner::Transition { s, a, r, s2, done, step: true } => {
+            ToLearner::Transition { s, a, r, s2, done, step: false, .. } => l.replay.push(&s, &a, r, &s2, done),
+            ToLearner::Transition { s, a, r, s2, done, step: true, robot } => {
                 l.replay.push(&s, &a, r, &s2, done);
                 l.received += 1;
+                if let Ok(mut t) = tally.lock() {
+                    let i = robot as usize;
+                    if t.live.len() <= i {
+                        t.live.resize(i + 1, 0);
+                    }
+                    t.live[i] += 1;
+                }
                 if l.received >= warmup && l.replay.len() >= batch {
                     l.credit += l.config.run.updates_per_step;
                 }
@@ -253,6 +320,7 @@ fn learner_thread(mut l: SyncLearner, rx: Receiver<ToLearner>, board: Board) -> 
             }
         }
         let stats = l.update(l.received)?;
+        made.store(l.td3.updates(), std::sync::atomic::Ordering::Relaxed);
         if stats.actor_loss.is_some() {
             version += 1;
             if let Ok(mut shared) = board.lock() {

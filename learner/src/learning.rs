@@ -36,3 +36,9 @@ pub(crate) struct LearnerState {
     pub(crate) updates: u64,
     pub(crate) replay: Option<LogMark>,
 }
+
+/// Collected transitions the learner received, per robot tag (a fleet's).
+#[derive(Clone, Debug, Default)]
+pub struct Tally {
+    pub live: Vec<u64>,
+}

@@ -65,7 +65,8 @@ pub(crate) fn csv_resumed(path: &Path, covered: Covered) -> Result<BufWriter<Fil
 pub(crate) fn write_episode(w: &mut BufWriter<File>, r: &EpisodeRecord) -> Result<()> {
     let metrics: Vec<String> = r.metrics.iter().map(|m| format!("{m:.6}")).collect();
     let offset = if r.heading_offset_deg.is_finite() { format!("{:.3}", r.heading_offset_deg) } else { String::new() };
-    writeln!(w, "{},{},{},{},{:.6},{},{offset}", r.kind, r.episode, r.start_step, r.steps, r.ret, metrics.join(","))?;
+    let robot = r.robot.as_ref().map_or(String::new(), |t| format!(",{},{}", t.name, t.source()));
+    writeln!(w, "{},{},{},{},{:.6},{},{offset}{robot}", r.kind, r.episode, r.start_step, r.steps, r.ret, metrics.join(","))?;
     w.flush()?;
     Ok(())
 }

@@ -16,6 +16,22 @@ pub struct EpisodeRecord {
     /// The heading offset from the yaw at the episode's start, degrees (NaN when the
     /// environment does not say).
     pub heading_offset_deg: f64,
+    /// The fleet's robot that ran it (none in a one-robot run): `robot` and `source` columns.
+    pub robot: Option<RobotTag>,
+}
+
+/// Which of a fleet's robots, and whether a twin or hardware.
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
+pub struct RobotTag {
+    pub name: String,
+    pub simulated: bool,
+}
+
+impl RobotTag {
+    /// The `source` column: `twin` or `hardware`.
+    pub fn source(&self) -> &'static str {
+        if self.simulated { "twin" } else { "hardware" }
+    }
 }
 
 #[derive(Clone, Debug, Serialize, serde::Deserialize)]

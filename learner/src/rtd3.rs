@@ -72,6 +72,10 @@ pub trait Agent {
     fn learn_mirrored(&mut self, _s: &[f32], _a: &[f32], _r: f32, _s2: &[f32], _done: bool) -> Result<()> {
         Ok(())
     }
+    /// Whether the episode is to end before its next step (a fleet's budget is spent).
+    fn done(&self) -> bool {
+        false
+    }
 }
 
 /// One episode of at most `limit` steps.
@@ -99,8 +103,11 @@ pub(crate) fn run_episode(
     });
     let heading_offset_deg = env.heading_offset_rad().map_or(f64::NAN, f64::to_degrees);
     let kind_name = if matches!(kind, EpisodeKind::Test { .. }) { "test" } else { "train" };
-    let mut record = EpisodeRecord { kind: kind_name, episode, start_step, steps: 0, ret: 0.0, metrics: vec![0.0; aggs.len()], heading_offset_deg };
+    let mut record = EpisodeRecord { kind: kind_name, episode, start_step, steps: 0, ret: 0.0, metrics: vec![0.0; aggs.len()], heading_offset_deg, robot: None };
     for _ in 0..limit {
+        if agent.done() {
+            break;
+        }
         let action = agent.act(&state);
         let step = env.step(&action)?;
         record.steps += 1;
@@ -139,15 +146,11 @@ pub(crate) fn run_episode(
     Ok(record)
 }
 
-/// Training's actor: random actions during the warm-up, then the policy plus Gaussian noise.
-pub(crate) struct Explorer<'a> {
-    learner: &'a mut dyn Learner,
-    step: &'a mut u64,
-    rng: &'a mut ChaCha8Rng,
+/// Exploration's actions: uniform random through the warm-up, then the policy's plus Gaussian
+/// noise (and `run.turn_noise`, steering through the stride actions in gait mode).
+pub(crate) struct Exploration {
     noise: Normal<f64>,
     act_dim: usize,
-    config: &'a TrainConfig,
-    stop: Option<&'a std::sync::atomic::AtomicBool>,
     /// The environment's stride actions (left, right), which `run.turn_noise` steers through,
     /// the episode's steering offset and the policy actions taken so far.
     stride: Option<[usize; 2]>,
@@ -155,44 +158,74 @@ pub(crate) struct Explorer<'a> {
     acts: usize,
 }
 
-impl<'a> Explorer<'a> {
-    fn new(learner: &'a mut dyn Learner, p: &'a mut Progress, config: &'a TrainConfig, env: &dyn Environment, stop: Option<&'a std::sync::atomic::AtomicBool>) -> Self {
+impl Exploration {
+    /// For one episode on `env`.
+    pub(crate) fn new(config: &TrainConfig, env: &dyn Environment) -> Self {
         let noise = Normal::new(0.0, config.run.exploration_noise.max(1e-12)).expect("finite σ");
-        let (step, rng) = (&mut p.step, &mut p.rng);
-        Self { learner, step, rng, noise, act_dim: env.act_dim(), config, stop, stride: env.layout().and_then(|l| l.stride_actions()), turn: 0.0, acts: 0 }
+        Self { noise, act_dim: env.act_dim(), stride: env.layout().and_then(|l| l.stride_actions()), turn: 0.0, acts: 0 }
     }
-}
 
-impl Agent for Explorer<'_> {
-    fn act(&mut self, state: &[f32]) -> Vec<f32> {
-        let run = &self.config.run;
-        if *self.step < run.warmup_steps as u64 {
-            return (0..self.act_dim).map(|_| self.rng.random_range(-1.0..=1.0)).collect();
+    /// The action at `step` (steps collected so far): random in the warm-up, else `policy`'s, noised.
+    pub(crate) fn act(&mut self, config: &TrainConfig, step: u64, rng: &mut ChaCha8Rng, policy: impl FnOnce() -> Vec<f32>) -> Vec<f32> {
+        let run = &config.run;
+        if step < run.warmup_steps as u64 {
+            return (0..self.act_dim).map(|_| rng.random_range(-1.0..=1.0)).collect();
         }
-        let mut action = self.learner.act(state);
+        let mut action = policy();
         let explore = run.exploration_noise > 0.0;
         if let Some([left, right]) = self.stride
             && run.turn_noise > 0.0
         {
             if self.acts.is_multiple_of(TURN_NOISE_HOLD_STEPS) {
-                let z: f64 = self.rng.sample(rand_distr::StandardNormal);
+                let z: f64 = rng.sample(rand_distr::StandardNormal);
                 self.turn = (run.turn_noise * z) as f32;
             }
             action[left] += self.turn;
             action[right] -= self.turn;
         }
         self.acts += 1;
-        action.into_iter().map(|a| (a + if explore { self.noise.sample(self.rng) as f32 } else { 0.0 }).clamp(-1.0, 1.0)).collect()
+        action.into_iter().map(|a| (a + if explore { self.noise.sample(rng) as f32 } else { 0.0 }).clamp(-1.0, 1.0)).collect()
+    }
+}
+
+/// A transition that may be stored: Ctrl-C not pressed, reward and observation finite (a custom
+/// environment, or a bug, handing over NaN is caught before it is stored). `step`: the steps
+/// stored before it.
+pub(crate) fn admit(stop: Option<&std::sync::atomic::AtomicBool>, r: f32, s2: &[f32], step: u64) -> Result<()> {
+    if stop.is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed)) {
+        return Err(crate::LearnerError::Stopped.into());
+    }
+    if !r.is_finite() || !s2.iter().all(|v| v.is_finite()) {
+        return Err(crate::LearnerError::NonFinite(format!("the environment's step {} gave reward {r} and observation {s2:?}; nothing of it was stored", step + 1)).into());
+    }
+    Ok(())
+}
+
+/// Training's actor: [`Exploration`] with the learner's policy; every transition to the learner.
+pub(crate) struct Explorer<'a> {
+    learner: &'a mut dyn Learner,
+    step: &'a mut u64,
+    rng: &'a mut ChaCha8Rng,
+    exploration: Exploration,
+    config: &'a TrainConfig,
+    stop: Option<&'a std::sync::atomic::AtomicBool>,
+}
+
+impl<'a> Explorer<'a> {
+    fn new(learner: &'a mut dyn Learner, p: &'a mut Progress, config: &'a TrainConfig, env: &dyn Environment, stop: Option<&'a std::sync::atomic::AtomicBool>) -> Self {
+        let (step, rng) = (&mut p.step, &mut p.rng);
+        Self { learner, step, rng, exploration: Exploration::new(config, env), config, stop }
+    }
+}
+
+impl Agent for Explorer<'_> {
+    fn act(&mut self, state: &[f32]) -> Vec<f32> {
+        let learner = &mut *self.learner;
+        self.exploration.act(self.config, *self.step, self.rng, || learner.act(state))
     }
 
     fn learn(&mut self, s: &[f32], a: &[f32], r: f32, s2: &[f32], done: bool) -> Result<()> {
-        if self.stop.is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed)) {
-            return Err(crate::LearnerError::Stopped.into());
-        }
-        // A custom environment (or a bug) handing over NaN: caught before it is stored.
-        if !r.is_finite() || !s2.iter().all(|v| v.is_finite()) {
-            return Err(crate::LearnerError::NonFinite(format!("the environment's step {} gave reward {r} and observation {s2:?}; nothing of it was stored", *self.step + 1)).into());
-        }
+        admit(self.stop, r, s2, *self.step)?;
         *self.step += 1;
         self.learner.observe(s, a, r, s2, done, *self.step)
     }

@@ -63,6 +63,10 @@ pub struct RunSummary {
     pub out: PathBuf,
     /// Why the run stopped early (the link or the robot failed), if it did.
     pub error: Option<String>,
+    /// A fleet run's collected transitions as the learner received them, per robot (their sum
+    /// is `steps`: none lost).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub transitions_by_robot: Option<Vec<(String, u64)>>,
 }
 
 impl RunSummary {
@@ -109,6 +113,8 @@ pub(crate) struct Run<'a> {
     pub(crate) intervention_col: Option<usize>,
     pub(crate) began: Instant,
     pub(crate) first_step: u64,
+    /// A fleet's robots and the learner's count of their transitions (for the summary).
+    pub(crate) fleet: Option<(Vec<String>, std::sync::Arc<std::sync::Mutex<crate::learning::Tally>>)>,
 }
 
 impl Run<'_> {
@@ -182,15 +188,16 @@ impl Run<'_> {
             learner.save(&self.dir.latest(), encoder, step, p.last.as_ref())?;
         }
         if crossed || step >= p.total {
-            self.save_resumable(p, learner, encoder, env)?;
+            self.save_resumable(p, learner, encoder, env.save_state()?)?;
         }
         Ok(())
     }
 
     /// Saves where the run stands into `checkpoints/resume` (between episodes, or where it
-    /// stopped); false where the environment cannot be saved.
-    fn save_resumable(&mut self, p: &Progress, learner: &mut dyn Learner, encoder: &GruEncoder, env: &dyn Environment) -> Result<bool> {
-        let Some(env_state) = env.save_state()? else { return Ok(false) };
+    /// stopped), `env_state` the environment's ([`Environment::save_state`]); false where the
+    /// environment cannot be saved.
+    pub(crate) fn save_resumable(&mut self, p: &Progress, learner: &mut dyn Learner, encoder: &GruEncoder, env_state: Option<Vec<u8>>) -> Result<bool> {
+        let Some(env_state) = env_state else { return Ok(false) };
         let mut logs = Vec::new();
         for w in [&mut self.episodes_csv, &mut self.tests_csv] {
             w.flush()?;
@@ -216,11 +223,16 @@ impl Run<'_> {
     pub(crate) fn summary(&self, p: &Progress, updates: u64, transitions: u64, error: Option<String>) -> RunSummary {
         let elapsed = self.began.elapsed().as_secs_f64();
         let (wall_s, steps_per_s) = (p.wall_s + elapsed, (p.step - self.first_step) as f64 / elapsed);
-        RunSummary { steps: p.step, episodes: p.episode, updates, wall_s, steps_per_s, best: p.best.clone(), last: p.last.clone(), selected: None, transitions, out: self.dir.path().to_path_buf(), error }
+        let transitions_by_robot = self.fleet.as_ref().map(|(names, tally)| {
+            let live = tally.lock().map(|t| t.live.clone()).unwrap_or_else(|p| p.into_inner().live.clone());
+            names.iter().enumerate().map(|(i, n)| (n.clone(), live.get(i).copied().unwrap_or(0))).collect()
+        });
+        RunSummary { steps: p.step, episodes: p.episode, updates, wall_s, steps_per_s, best: p.best.clone(), last: p.last.clone(), selected: None, transitions, out: self.dir.path().to_path_buf(), error, transitions_by_robot }
     }
 
     /// The robot or the link failed, or a stop was asked for: keeps everything, says where.
-    pub(crate) fn salvage(&mut self, e: anyhow::Error, p: &Progress, mut learner: Box<dyn Learner>, encoder: &GruEncoder, env: &dyn Environment) -> anyhow::Error {
+    /// `env_state`: the environment's state where it stopped ([`Environment::save_state`]).
+    pub(crate) fn salvage(&mut self, e: anyhow::Error, p: &Progress, mut learner: Box<dyn Learner>, encoder: &GruEncoder, env_state: Result<Option<Vec<u8>>>) -> anyhow::Error {
         let (dir, out) = (self.dir, self.dir.path());
         // Diverged networks (a non-finite loss, or a non-finite action from the policy) are not
         // worth keeping: the checkpoints of before are.
@@ -228,7 +240,7 @@ impl Run<'_> {
         let interrupted = dir.interrupted();
         let saved = match diverged {
             true => Err(anyhow::anyhow!("diverged")),
-            false => self.save_resumable(p, &mut *learner, encoder, env).and_then(|resumable| match resumable {
+            false => env_state.and_then(|state| self.save_resumable(p, &mut *learner, encoder, state)).and_then(|resumable| match resumable {
                 true => Ok(format!("everything is saved in {}: go on with `quaid train --resume {}`", dir.resume().display(), out.display())),
                 // An environment that cannot be saved: the networks at least.
                 false => learner.save(&interrupted, encoder, p.step, None).map(|()| format!("the networks are saved in {}", interrupted.display())),

@@ -198,6 +198,38 @@ pub fn draw_curve(stem: &Path, rounds: &[TestRound]) -> Result<()> {
     learning_curve(stem, rounds).map(|_| ())
 }
 
+/// A fleet run's training episodes, per robot and pooled (a mean over the last 10 episodes of
+/// each): return and distance along the heading against the steps of all robots, as
+/// `fleet_curve.svg` and `.png` in the run directory.
+pub fn draw_fleet_curve(run: &Path) -> Result<[PathBuf; 2]> {
+    let path = run.join("episodes.csv");
+    let text = std::fs::read_to_string(&path).map_err(|e| anyhow!("reading {}: {e}", path.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).ok_or_else(|| anyhow!("{} has no `{name}` column: not a fleet run's", path.display()));
+    let (kind, step, ret, dist, robot) = (col("kind")?, col("start_step")?, col("return")?, col("distance_m")?, col("robot")?);
+    let mut rows: Vec<(String, f64, f64, f64)> = Vec::new();
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() == header.len() && f[kind] == "train" {
+            let num = |i: usize| f[i].parse::<f64>().unwrap_or(f64::NAN);
+            rows.push((f[robot].to_string(), num(step), num(ret), num(dist)));
+        }
+    }
+    let mut robots: Vec<String> = rows.iter().map(|r| r.0.clone()).collect();
+    robots.sort();
+    robots.dedup();
+    let smooth = |of: &[&(String, f64, f64, f64)], y: fn(&(String, f64, f64, f64)) -> f64| -> Vec<(f64, f64)> {
+        (0..of.len()).map(|i| (of[i].1, of[i.saturating_sub(9)..=i].iter().map(|r| y(r)).sum::<f64>() / (i - i.saturating_sub(9) + 1) as f64)).collect()
+    };
+    let panel = |title: &str, y: fn(&(String, f64, f64, f64)) -> f64| {
+        let mut out: Vec<Line> = robots.iter().map(|name| Line { label: name.clone(), points: smooth(&rows.iter().filter(|r| &r.0 == name).collect::<Vec<_>>(), y) }).collect();
+        out.push(Line { label: "pooled".into(), points: smooth(&rows.iter().collect::<Vec<_>>(), y) });
+        Panel { title: title.into(), lines: out }
+    };
+    curves(&run.join("fleet_curve"), "steps of all robots", &[panel("training return (mean of 10 episodes)", |r| r.2), panel("distance_m (mean of 10 episodes)", |r| r.3)])
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -8,7 +8,7 @@ use quaid_robot::mqtt::{LinkConfig, LinkKind, MqttLink};
 use quaid_robot::{Link, RobotConfig};
 use quaid_sim::{Twin, TwinConfig};
 
-use quaid_learner::{RobotEnv, TrainConfig};
+use quaid_learner::{Member, RobotEnv, TrainConfig};
 
 /// The twin's defaults with the training file's `[twin]` section over them (and its seed).
 pub fn twin_config(config: &TrainConfig) -> Result<TwinConfig> {
@@ -39,4 +39,23 @@ pub fn open_link(link: &LinkConfig, twin: TwinConfig) -> Result<Box<dyn Link + S
         LinkKind::InProcess => Box::new(Twin::from_config(twin).context("building the twin")?),
         LinkKind::Mqtt => Box::new(MqttLink::connect(&link.broker_config()?, &link.robot)?),
     })
+}
+
+/// A fleet's robots (`[link] robots`), each its own environment: robot `i` of the list has the
+/// run's seed + i (its heading draws, and the twin of an in-process one). A robot whose link
+/// goes down is parked by the fleet at once, so each robot's own outage limit is 0.
+pub fn open_fleet(config: &TrainConfig, stop: &std::sync::Arc<std::sync::atomic::AtomicBool>) -> Result<Vec<Member>> {
+    config.link.fleet()
+        .into_iter()
+        .enumerate()
+        .map(|(i, (name, simulated))| {
+            let mut one = config.clone();
+            one.seed = config.seed.wrapping_add(i as u64);
+            one.link = config.link.for_robot(&name);
+            one.link.outage_limit_s = 0.0;
+            let mut env = open_env(&one, twin_config(&one)?).with_context(|| format!("robot `{name}`"))?;
+            env.stop_on(stop.clone());
+            Ok(Member { name, simulated, env: Box::new(env) })
+        })
+        .collect()
 }

@@ -11,20 +11,8 @@ use quaid_sim::Twin;
 use quaid_tests::broker::{Broker, password};
 use quaid_tests::{Observer, exit_within, trot_commands, twin_config};
 
-const WAIT: Duration = Duration::from_secs(5);
-
-/// Starts `quaid twin` (lockstep, seed 3) and waits for its retained status.
-fn spawn_twin(broker: &Broker, robot: &str) -> Child {
-    let child = Command::new(env!("CARGO_BIN_EXE_quaid"))
-        .args(["twin", "--broker", &broker.url(), "--robot", robot, "--seed", "3"])
-        .args(["--username", "robot", "--password-env", "QUAID_TEST_PW"])
-        .env("QUAID_TEST_PW", password("robot"))
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("quaid twin starts");
-    Observer::connect(&broker.config("observer"), robot, "test-up").status_until(WAIT, |s| s.state == RobotState::Online);
-    child
-}
+mod common;
+use common::{WAIT, read_in_background, signal, spawn_twin};
 
 /// Starts `quaid train --quiet` with `run` (TOML) and an MQTT `[link]` to `robot` on `broker`,
 /// its run into `dir/run`.
@@ -150,10 +138,6 @@ fn killing_the_training_process_trips_the_twins_watchdog_and_nothing_late_is_app
     assert!(report.twin.is_limp());
     eprintln!("watchdog tripped {latency:?} after the trainer was killed; {} commands applied", tripped.commands.applied);
     std::fs::remove_dir_all(dir).ok();
-}
-
-fn signal(child: &Child, name: &str) {
-    assert!(Command::new("kill").args([&format!("-{name}"), &child.id().to_string()]).status().unwrap().success());
 }
 
 #[test]
@@ -313,15 +297,3 @@ fn ctrl_c_stops_a_trainer_waiting_for_a_silent_robot_within_a_second_and_says_ho
     std::fs::remove_dir_all(dir).ok();
 }
 
-/// Everything `from` writes, gathered on a thread as it comes.
-fn read_in_background(mut from: impl Read + Send + 'static) -> std::sync::Arc<std::sync::Mutex<String>> {
-    let text = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
-    let sink = text.clone();
-    std::thread::spawn(move || {
-        let mut buf = [0u8; 4096];
-        while let Ok(n @ 1..) = from.read(&mut buf) {
-            sink.lock().unwrap().push_str(&String::from_utf8_lossy(&buf[..n]));
-        }
-    });
-    text
-}

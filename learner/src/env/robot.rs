@@ -28,7 +28,7 @@ const NOMINAL_PERIOD_S: f64 = 0.05;
 
 /// The quadruped over a link (in-process twin, twin over MQTT, or hardware).
 pub struct RobotEnv {
-    pub(super) link: Box<dyn Link>,
+    pub(super) link: Box<dyn Link + Send>,
     pub(super) obs_cfg: ObservationConfig,
     pub(super) weights: RewardWeights,
     pub(super) action_cfg: ActionConfig,
@@ -109,7 +109,7 @@ struct Saved {
 impl RobotEnv {
     /// The environment over `link` for the robot `robot` (its calibration and legs drive the
     /// reference gait in gait mode).
-    pub fn new(link: Box<dyn Link>, config: &TrainConfig, robot: &RobotConfig, timeout: Duration) -> Result<Self> {
+    pub fn new(link: Box<dyn Link + Send>, config: &TrainConfig, robot: &RobotConfig, timeout: Duration) -> Result<Self> {
         let gait = match config.action.mode {
             ActionMode::Direct => None,
             ActionMode::Gait => Some(Gait::new(config.gait.clone(), robot)?),

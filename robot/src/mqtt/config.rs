@@ -39,9 +39,18 @@ pub struct LinkConfig {
     pub kind: LinkKind,
     #[serde(default = "default_broker")]
     pub broker: String,
-    /// Robot id, `[a-z0-9_-]{1,32}` (required for mqtt).
+    /// Robot id, `[a-z0-9_-]{1,32}` (required for mqtt, unless `robots` lists them).
     #[serde(default)]
     pub robot: String,
+    /// A fleet: several robots training one policy, one id each (for `in_process`, names of
+    /// in-process twins). Two or more make `quaid train` a fleet run.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub robots: Vec<String>,
+    /// Which of `robots` are twins (`quaid twin`), not hardware: their transitions are tagged
+    /// so, and their loops wait for the learner rather than let it fall behind. In-process:
+    /// all of them.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub simulated: Vec<String>,
     pub username: Option<String>,
     pub password: Option<String>,
     /// Name of an environment variable holding the password (keeps it out of the file).
@@ -116,10 +125,28 @@ impl LinkConfig {
     pub fn broker_config(&self) -> Result<BrokerConfig, LinkError> {
         let err = |message: String| LinkError::Config { origin: "[link]".into(), message };
         let url = parse_url(&self.broker).map_err(|m| err(format!("broker: {m}")))?;
+        for (i, id) in self.robots.iter().enumerate() {
+            if self.robots[..i].contains(id) {
+                return Err(err(format!("robots: `{id}` is listed twice")));
+            }
+        }
+        if !self.robots.is_empty() && !self.robot.is_empty() {
+            return Err(err(format!("give either robot = \"{}\" or a list in robots, not both", self.robot)));
+        }
+        if let Some(id) = self.simulated.iter().find(|id| !self.robots.contains(id)) {
+            return Err(err(format!("simulated: `{id}` is not one of robots = {:?}", self.robots)));
+        }
         if self.kind == LinkKind::InProcess {
             return Ok(BrokerConfig::new(&self.broker));
         }
-        check_robot_id(&self.robot).map_err(|m| err(format!("robot: {m} (kind = \"mqtt\" needs the robot's id)")))?;
+        match self.robots.is_empty() {
+            true => check_robot_id(&self.robot).map_err(|m| err(format!("robot: {m} (kind = \"mqtt\" needs the robot's id, or a list in robots)")))?,
+            false => {
+                for id in &self.robots {
+                    check_robot_id(id).map_err(|m| err(format!("robots: `{id}`: {m}")))?;
+                }
+            }
+        }
         let password = match (&self.password, &self.password_env) {
             (Some(_), Some(_)) => return Err(err("give either password or password_env, not both".into())),
             (Some(p), None) => Some(p.clone()),
@@ -156,6 +183,19 @@ impl LinkConfig {
             connect_timeout: Duration::from_millis(self.connect_timeout_ms),
             queue: self.queue,
         })
+    }
+
+    /// The robots of a fleet run, each with whether it is a twin (none: a one-robot run).
+    pub fn fleet(&self) -> Vec<(String, bool)> {
+        match self.robots.len() {
+            0 | 1 => Vec::new(),
+            _ => self.robots.iter().map(|id| (id.clone(), self.kind == LinkKind::InProcess || self.simulated.contains(id))).collect(),
+        }
+    }
+
+    /// The link to one robot of a fleet: this one with `robot = id` and no list.
+    pub fn for_robot(&self, id: &str) -> Self {
+        Self { robot: id.into(), robots: Vec::new(), simulated: Vec::new(), ..self.clone() }
     }
 
     pub fn telemetry_timeout(&self) -> Duration {

@@ -105,8 +105,12 @@ pub struct TrainArgs {
     pub quiet: bool,
     /// Continue the stopped, killed or finished run in this directory from its resumable
     /// checkpoint, with its own configuration (--steps: the new total).
-    #[arg(long, conflicts_with_all = ["config", "seed", "out"])]
+    #[arg(long, conflicts_with_all = ["config", "seed", "out", "robots"])]
     pub resume: Option<PathBuf>,
+    /// A fleet: these robots' ids (over MQTT), or names of in-process twins, all training one
+    /// policy (overrides [link] robot and robots).
+    #[arg(long, value_delimiter = ',')]
+    pub robots: Option<Vec<String>>,
 }
 
 #[derive(clap::Args)]
@@ -177,6 +181,9 @@ pub struct TwinArgs {
     /// Robot id ([a-z0-9_-]{1,32}); topics are quaid/ID/...
     #[arg(long)]
     pub robot: String,
+    /// Serve this many robots from one process: ID-1 … ID-N, robot i with the seed + i − 1.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
+    pub robots: u16,
     /// Twin configuration TOML (its [device] section sets the watchdog, e-stop and network).
     #[arg(long)]
     pub config: Option<PathBuf>,

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use quaid_lab::plot::draw_curve;
-use quaid_lab::twin::{open_env, robot_config, twin_config};
+use quaid_lab::twin::{open_env, open_fleet, robot_config, twin_config};
 use quaid_learner::{RunDir, TrainConfig, TrainOptions};
 use quaid_robot::mqtt::LinkKind;
 
@@ -29,6 +29,13 @@ pub fn train(args: TrainArgs) -> Result<()> {
             if let Some(seed) = args.seed {
                 config.seed = seed;
             }
+            if let Some(robots) = &args.robots {
+                (config.link.robot, config.link.robots) = (String::new(), robots.clone());
+            }
+            if let [one] = config.link.robots.as_slice() {
+                config.link = config.link.for_robot(&one.clone());
+            }
+            config.link.broker_config().context("--robots")?;
             let name = args.config.as_ref().and_then(|p| p.file_stem()).map_or("default".into(), |s| s.to_string_lossy().into_owned());
             let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("runs/{name}-seed{}", config.seed)));
             anyhow::ensure!(!RunDir::new(&out).config().exists(), "{} already holds a run; choose another --out, or go on with it: --resume {} (nothing was overwritten)", out.display(), out.display());
@@ -43,14 +50,17 @@ pub fn train(args: TrainArgs) -> Result<()> {
     if config.action.mode == quaid_learner::config::ActionMode::Gait {
         config.gait = config.gait.for_robot(&robot)?;
     }
+    let stop = stop_on_signals()?;
+    let options = TrainOptions { steps: args.steps, progress: !args.quiet, stop: Some(stop.clone()), draw_curve: Some(draw_curve), ..Default::default() };
+    if !config.link.fleet().is_empty() {
+        return fleet(&config, &out, &options, args.resume.is_some(), &stop);
+    }
     let mut env = open_env(&config, twin)?;
     let on = match config.link.kind {
         LinkKind::InProcess => "the in-process twin".to_string(),
         LinkKind::Mqtt => format!("robot `{}` via {}", config.link.robot, config.link.broker),
     };
-    let stop = stop_on_signals()?;
-    env.stop_on(stop.clone());
-    let options = TrainOptions { steps: args.steps, progress: !args.quiet, stop: Some(stop), draw_curve: Some(draw_curve), ..Default::default() };
+    env.stop_on(stop);
     let summary = if args.resume.is_some() {
         eprintln!("resuming {} on {on} ({:?} schedule, {} heading resets)", out.display(), config.run.schedule, config.heading.name());
         quaid_learner::resume(&config, &mut env, &out, &options)?
@@ -59,6 +69,18 @@ pub fn train(args: TrainArgs) -> Result<()> {
         eprintln!("training {steps} steps on {on} ({:?} schedule, {} heading resets) into {}", config.run.schedule, config.heading.name(), out.display());
         quaid_learner::train(&config, &mut env, &out, &options)?
     };
+    report(&config, &summary);
+    let counters = env.counters();
+    println!(
+        "link: {} mocap gaps, {} mocap frames refused, {} unacknowledged commands, {} interventions, {} outages ridden out ({:.1} s)",
+        counters.mocap_missing, counters.mocap_rejected, counters.unacknowledged, counters.interventions, counters.outages, counters.outage_s
+    );
+    println!("run saved in {}", out.display());
+    Ok(())
+}
+
+/// What a run reached, on the terminal.
+fn report(config: &quaid_learner::TrainConfig, summary: &quaid_learner::RunSummary) {
     println!(
         "{}, {}, {} in {:.0} s ({:.0} steps/s)",
         count(summary.steps, "step"),
@@ -73,11 +95,28 @@ pub fn train(args: TrainArgs) -> Result<()> {
     if let Some(selected) = &summary.selected {
         println!("selected (checkpoints/selected, after step {}), over {} new rounds: {}", selected.after_step, config.run.selection_rounds, describe(selected));
     }
-    let counters = env.counters();
-    println!(
-        "link: {} mocap gaps, {} mocap frames refused, {} unacknowledged commands, {} interventions, {} outages ridden out ({:.1} s)",
-        counters.mocap_missing, counters.mocap_rejected, counters.unacknowledged, counters.interventions, counters.outages, counters.outage_s
-    );
+}
+
+/// A fleet run: every robot of `[link] robots` on its own thread, one learner.
+fn fleet(config: &quaid_learner::TrainConfig, out: &std::path::Path, options: &TrainOptions, resume: bool, stop: &std::sync::Arc<std::sync::atomic::AtomicBool>) -> Result<()> {
+    let mut members = open_fleet(config, stop)?;
+    let names: Vec<String> = members.iter().map(|m| format!("{} ({})", m.name, if m.simulated { "twin" } else { "hardware" })).collect();
+    let on = match config.link.kind {
+        LinkKind::InProcess => "in-process twins".to_string(),
+        LinkKind::Mqtt => format!("via {}", config.link.broker),
+    };
+    eprintln!("{} a fleet of {}: {} {on} ({} heading resets, {} updates per step)", if resume { "resuming" } else { "training" }, members.len(), names.join(", "), config.heading.name(), config.run.updates_per_step);
+    let summary = match resume {
+        true => quaid_learner::resume_fleet(config, &mut members, out, options)?,
+        false => quaid_learner::train_fleet(config, &mut members, out, options)?,
+    };
+    report(config, &summary);
+    for (name, n) in summary.transitions_by_robot.iter().flatten() {
+        println!("robot `{name}`: {}", count(*n, "transition"));
+    }
+    if let Err(e) = quaid_lab::plot::draw_fleet_curve(out) {
+        eprintln!("the per-robot learning curve was not drawn: {e:#}");
+    }
     println!("run saved in {}", out.display());
     Ok(())
 }

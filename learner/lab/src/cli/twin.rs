@@ -30,12 +30,46 @@ pub fn twin(args: TwinArgs) -> Result<()> {
         ClockArg::Lockstep => Clock::Lockstep,
         ClockArg::Realtime => Clock::Realtime,
     };
-    let twin = Twin::from_config(config).context("building the twin")?;
-    eprintln!("quaid twin: robot `{}` on {} ({:?} clock); stop with Ctrl-C", link.robot, link.broker, clock);
     // Runs until Ctrl-C or SIGTERM: it then publishes its offline status itself and
     // disconnects (a crash leaves that to the broker's last will).
     let stop = stop_on_signals()?;
-    device::run(twin, &broker, &link.robot, clock, &stop)?;
-    eprintln!("quaid twin: stopped, offline status published");
+    if args.robots == 1 {
+        let twin = Twin::from_config(config).context("building the twin")?;
+        eprintln!("quaid twin: robot `{}` on {} ({:?} clock); stop with Ctrl-C", link.robot, link.broker, clock);
+        device::run(twin, &broker, &link.robot, clock, &stop)?;
+        eprintln!("quaid twin: stopped, offline status published");
+        return Ok(());
+    }
+    // Several robots, one thread each: robot i with the seed + i − 1.
+    let ids: Vec<String> = (1..=args.robots).map(|i| format!("{}-{i}", link.robot)).collect();
+    let twins = ids
+        .iter()
+        .enumerate()
+        .map(|(i, id)| {
+            let config = TwinConfig { seed: config.seed.wrapping_add(i as u64), ..config.clone() };
+            Twin::from_config(config).with_context(|| format!("building the twin of robot `{id}`"))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    eprintln!("quaid twin: robots {} on {} ({:?} clock); train them with --robots {}; stop with Ctrl-C", ids.join(", "), link.broker, clock, ids.join(","));
+    let (broker, stop) = (&broker, &*stop);
+    let failures: Vec<String> = std::thread::scope(|scope| {
+        let handles: Vec<_> = ids.iter().zip(twins).map(|(id, twin)| (id, scope.spawn(move || {
+            let served = device::run(twin, broker, id, clock, stop);
+            if let Err(e) = &served {
+                eprintln!("quaid twin: robot `{id}` stopped: {e}");
+            }
+            served
+        }))).collect();
+        handles
+            .into_iter()
+            .filter_map(|(id, h)| match h.join() {
+                Ok(Ok(_)) => None,
+                Ok(Err(e)) => Some(format!("robot `{id}`: {e}")),
+                Err(_) => Some(format!("robot `{id}`: its thread panicked")),
+            })
+            .collect()
+    });
+    anyhow::ensure!(failures.is_empty(), "quaid twin: {}", failures.join("; "));
+    eprintln!("quaid twin: stopped, offline status published for every robot");
     Ok(())
 }
