@@ -244,8 +244,15 @@ impl TrainConfig {
     }
 
     pub fn load(path: &Path) -> Result<Self> {
+        Self::load_with(path, toml::Table::new())
+    }
+
+    /// Reads a file with `overrides` (the command line's) merged over it, then validates it.
+    pub fn load_with(path: &Path, overrides: toml::Table) -> Result<Self> {
         let text = std::fs::read_to_string(path).with_context(|| format!("cannot read the training configuration {}", path.display()))?;
-        let mut config = Self::from_toml_str(&text, &path.display().to_string())?;
+        let mut user: toml::Table = text.parse().with_context(|| format!("training configuration {} is not valid TOML", path.display()))?;
+        merge_config(&mut user, overrides);
+        let mut config = Self::from_toml_str(&toml::to_string(&user)?, &path.display().to_string())?;
         // TLS files named in the file resolve against its directory.
         config.link.base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
         Ok(config)

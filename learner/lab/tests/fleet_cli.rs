@@ -56,7 +56,8 @@ fn in_process_twins_train_one_policy_and_the_fleet_run_resumes() {
     let dir = std::env::temp_dir().join(format!("quaid-fleet-{}", std::process::id()));
     std::fs::remove_dir_all(&dir).ok();
     std::fs::create_dir_all(&dir).unwrap();
-    std::fs::write(dir.join("fleet.toml"), SMALL).unwrap();
+    // --robots replaces the file's robot.
+    std::fs::write(dir.join("fleet.toml"), format!("{SMALL}[link]\nrobot = \"solo\"\n")).unwrap();
     let run = dir.join("run");
     let quaid = |args: &[&str]| Command::new(env!("CARGO_BIN_EXE_quaid")).args(args).output().unwrap();
     let out = quaid(&["train", "--quiet", "--config", dir.join("fleet.toml").to_str().unwrap(), "--robots", "left,right", "--steps", "2000", "--out", run.to_str().unwrap()]);

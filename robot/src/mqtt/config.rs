@@ -139,14 +139,18 @@ impl LinkConfig {
         if self.kind == LinkKind::InProcess {
             return Ok(BrokerConfig::new(&self.broker));
         }
-        match self.robots.is_empty() {
-            true => check_robot_id(&self.robot).map_err(|m| err(format!("robot: {m} (kind = \"mqtt\" needs the robot's id, or a list in robots)")))?,
-            false => {
-                for id in &self.robots {
-                    check_robot_id(id).map_err(|m| err(format!("robots: `{id}`: {m}")))?;
-                }
+        // A fleet: each robot's link checked (its login and password as `{robot}` makes them).
+        if let Some(first) = self.robots.first() {
+            for id in &self.robots {
+                check_robot_id(id).map_err(|m| err(format!("robots: `{id}`: {m}")))?;
+                self.for_robot(id).broker_config().map_err(|e| match e {
+                    LinkError::Config { message, .. } => err(format!("robot `{id}`: {message}")),
+                    other => other,
+                })?;
             }
+            return self.for_robot(first).broker_config();
         }
+        check_robot_id(&self.robot).map_err(|m| err(format!("robot: {m} (kind = \"mqtt\" needs the robot's id, or a list in robots)")))?;
         let password = match (&self.password, &self.password_env) {
             (Some(_), Some(_)) => return Err(err("give either password or password_env, not both".into())),
             (Some(p), None) => Some(p.clone()),
@@ -193,9 +197,12 @@ impl LinkConfig {
         }
     }
 
-    /// The link to one robot of a fleet: this one with `robot = id` and no list.
+    /// The link to one robot of a fleet: this one with `robot = id` and no list, `{robot}` in
+    /// `username` and `password_env` replaced by the id (a broker whose client ids are the
+    /// logins, as the shipped one, needs a login per robot: `username = "trainer-{robot}"`).
     pub fn for_robot(&self, id: &str) -> Self {
-        Self { robot: id.into(), robots: Vec::new(), simulated: Vec::new(), ..self.clone() }
+        let each = |s: &Option<String>| s.as_ref().map(|s| s.replace("{robot}", id));
+        Self { robot: id.into(), robots: Vec::new(), simulated: Vec::new(), username: each(&self.username), password_env: each(&self.password_env), ..self.clone() }
     }
 
     pub fn telemetry_timeout(&self) -> Duration {
@@ -237,9 +244,25 @@ mod tests {
             ("[link]\nkind = \"mqtt\"\nrobot = \"r\"\n[link.tls]\nca = \"ca.pem\"", "not mqtts://"),
             ("[link]\nkind = \"mqtts\"", "kind"),
             ("[link]\nbrokr = \"mqtt://x:1\"", "brokr"),
+            ("[link]\nkind = \"mqtt\"\nrobots = [\"a\", \"a\"]", "`a` is listed twice"),
+            ("[link]\nkind = \"mqtt\"\nrobots = [\"a\", \"B\"]", "robots: `B`"),
+            ("[link]\nkind = \"mqtt\"\nrobot = \"a\"\nrobots = [\"b\", \"c\"]", "not both"),
+            ("[link]\nkind = \"mqtt\"\nrobots = [\"a\", \"b\"]\nsimulated = [\"c\"]", "`c` is not one of robots"),
+            ("[link]\nkind = \"mqtt\"\nrobots = [\"a\", \"b\"]\nusername = \"t-{robot}\"\npassword_env = \"QUAID_TEST_UNSET_{robot}\"", "robot `a`: password_env: the environment variable QUAID_TEST_UNSET_a"),
         ] {
             let e = parse(text).unwrap_err();
             assert!(e.contains(needle), "{text}: {e}");
         }
+    }
+
+    #[test]
+    fn a_fleet_gives_each_robot_its_own_link_and_login() {
+        let c = parse("[link]\nkind = \"mqtt\"\nrobots = [\"quaid1\", \"twin-1\"]\nsimulated = [\"twin-1\"]\nusername = \"trainer-{robot}\"\npassword = \"p\"").unwrap();
+        assert_eq!(c.fleet(), vec![("quaid1".to_string(), false), ("twin-1".to_string(), true)]);
+        let one = c.for_robot("twin-1");
+        assert_eq!((one.robot.as_str(), one.username.as_deref(), one.robots.len()), ("twin-1", Some("trainer-twin-1"), 0));
+        // One listed robot is no fleet; in-process twins are all simulated.
+        assert!(parse("[link]\nrobots = [\"a\"]").unwrap().fleet().is_empty());
+        assert_eq!(parse("[link]\nrobots = [\"a\", \"b\"]").unwrap().fleet(), vec![("a".to_string(), true), ("b".to_string(), true)]);
     }
 }

@@ -22,20 +22,22 @@ pub fn train(args: TrainArgs) -> Result<()> {
             (TrainConfig::load(&saved)?, dir.clone())
         }
         None => {
+            // --robots replaces [link] robot and robots, before the file is checked.
+            let mut overrides = toml::Table::new();
+            if let Some(robots) = &args.robots {
+                let link = toml::toml! { robot = "" };
+                overrides.insert("link".into(), toml::Value::Table(toml::Table::from_iter(link.into_iter().chain([("robots".to_string(), toml::Value::try_from(robots)?)]))));
+            }
             let mut config = match &args.config {
-                Some(path) => TrainConfig::load(path)?,
-                None => TrainConfig::default(),
+                Some(path) => TrainConfig::load_with(path, overrides)?,
+                None => TrainConfig::from_toml_str(&toml::to_string(&overrides)?, "--robots")?,
             };
             if let Some(seed) = args.seed {
                 config.seed = seed;
             }
-            if let Some(robots) = &args.robots {
-                (config.link.robot, config.link.robots) = (String::new(), robots.clone());
-            }
             if let [one] = config.link.robots.as_slice() {
                 config.link = config.link.for_robot(&one.clone());
             }
-            config.link.broker_config().context("--robots")?;
             let name = args.config.as_ref().and_then(|p| p.file_stem()).map_or("default".into(), |s| s.to_string_lossy().into_owned());
             let out = args.out.clone().unwrap_or_else(|| PathBuf::from(format!("runs/{name}-seed{}", config.seed)));
             anyhow::ensure!(!RunDir::new(&out).config().exists(), "{} already holds a run; choose another --out, or go on with it: --resume {} (nothing was overwritten)", out.display(), out.display());
