@@ -181,6 +181,10 @@ impl Coordinator<'_, '_> {
             };
             match event {
                 Event::Episode(i, mut record) => {
+                    // A robot parked during a test round comes back with an episode.
+                    if let Some(t) = self.parked[i].take() {
+                        self.say(format!("robot `{}` rejoined after {:.0} s", self.names[i], t.elapsed().as_secs_f64()));
+                    }
                     p.step = self.shared.step.load(Ordering::Relaxed);
                     record.episode = p.episode;
                     self.run.trained(p, record.start_step, &record)?;
