@@ -18,6 +18,18 @@ pub fn twin_config(config: &TrainConfig) -> Result<TwinConfig> {
     Ok(twin)
 }
 
+/// Resolves a training configuration for its run: the twin's settings in full in `[twin]` (not
+/// just the file's overrides), the gait's lengths as used (those derived from the legs too).
+/// Returns the twin's configuration to build it from.
+pub fn resolve(config: &mut TrainConfig) -> Result<TwinConfig> {
+    let twin = twin_config(config)?;
+    config.twin = toml::Table::try_from(&twin).context("re-encoding the twin configuration")?;
+    if config.action.mode == quaid_learner::config::ActionMode::Gait {
+        config.gait = config.gait.for_robot(&robot_config(config)?)?;
+    }
+    Ok(twin)
+}
+
 /// The robot's configuration (calibration, legs): the one `[twin.robot] config` names, else the
 /// builtin; legs it leaves out are measured from its URDF. The gait-prior mode needs it on
 /// hardware too.

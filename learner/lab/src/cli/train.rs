@@ -2,9 +2,9 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use quaid_lab::plot::draw_curve;
-use quaid_lab::twin::{open_env, open_fleet, robot_config, twin_config};
+use quaid_lab::twin::{open_env, open_fleet, resolve};
 use quaid_learner::{RunDir, TrainConfig, TrainOptions};
 use quaid_robot::mqtt::LinkKind;
 
@@ -44,14 +44,7 @@ pub fn train(args: TrainArgs) -> Result<()> {
             (config, out)
         }
     };
-    // The run saves the twin's resolved settings, not just the file's overrides, and the gait's
-    // lengths as used (those derived from the legs too).
-    let twin = twin_config(&config)?;
-    config.twin = toml::Table::try_from(&twin).context("re-encoding the twin configuration")?;
-    let robot = robot_config(&config)?;
-    if config.action.mode == quaid_learner::config::ActionMode::Gait {
-        config.gait = config.gait.for_robot(&robot)?;
-    }
+    let twin = resolve(&mut config)?;
     let stop = stop_on_signals()?;
     let options = TrainOptions { steps: args.steps, progress: !args.quiet, stop: Some(stop.clone()), draw_curve: Some(draw_curve), ..Default::default() };
     if !config.link.fleet().is_empty() {
