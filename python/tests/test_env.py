@@ -113,3 +113,15 @@ def test_a_test_episode_sets_its_heading_from_the_current_yaw():
     assert np.allclose(headings, [0.0, 45.0], atol=1e-9)
     with pytest.raises(ValueError, match="finite"):
         env.reset(options={"heading_offset_deg": float("inf")})
+
+
+def test_several_twins_in_one_process_step_as_each_would_alone():
+    envs = gymnasium.make_vec("quaid/Twin-v0", num_envs=2, vectorization_mode="sync")
+    obs, _ = envs.reset(seed=5)
+    alone = gymnasium.make("quaid/Twin-v0")
+    first, _ = alone.reset(seed=6)
+    assert obs.shape == (2, envs.single_observation_space.shape[0]) and np.array_equal(obs[1], first)
+    for t in range(20):
+        a = action(t, envs.single_action_space.shape[0])
+        obs, reward, terminated, truncated, _ = envs.step(np.stack([a, a]))
+        assert np.array_equal(obs[1], alone.step(a)[0]), f"step {t}"
