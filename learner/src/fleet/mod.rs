@@ -230,18 +230,18 @@ impl Coordinator<'_, '_> {
                 let share: Vec<usize> = pending.iter().copied().skip(k).step_by(ready.len()).collect();
                 let _ = self.orders[i].send(Order::Test(share));
             }
-            pending.clear();
             let mut answers = 0;
             while answers < ready.len() {
                 match self.inbox.recv().context("a robot's thread stopped during a test round")? {
-                    Event::Tested(_, Ok(records)) => (answers, done) = (answers + 1, [done, records].concat()),
+                    Event::Tested(_, Ok(records)) => {
+                        answers += 1;
+                        done.extend(records);
+                    }
                     Event::Tested(i, Err(e)) => {
                         answers += 1;
                         // Its link went down: parked; another robot runs its offsets.
                         self.parked[i] = Some(Instant::now());
                         self.say(format!("robot `{}` parked during a test round: {e:#}", self.names[i]));
-                        let offsets: Vec<usize> = (0..config.run.test_heading_offsets_deg.len()).filter(|o| !done.iter().any(|(d, _)| d == o)).collect();
-                        pending = offsets;
                     }
                     Event::Failed(i, e) => return Err(e.context(format!("robot `{}`", self.names[i]))),
                     _ => {}
