@@ -155,9 +155,7 @@ impl Env {
             let mut scene = quaid_render::Scene::new();
             scene.platform(quaid_lab::course::PLATFORM_M.map(|s| s as f32));
             scene.body(&body);
-            let base = body.iter().find(|l| l.link == "base").or(body.first());
-            let n = base.map_or(1, |b| b.vertices.len().max(1)) as f32;
-            let centre = [0, 1, 2].map(|k| base.map_or(0.0, |b| b.vertices.iter().map(|p| p[k]).sum::<f32>()) / n);
+            let centre = body.iter().find(|l| l.link == "base").or(body.first()).map_or([0.0; 3], |b| b.centre());
             renderer.render(&scene, &quaid_render::Camera::follow(centre, 0.9))
         });
         let image = image.map_err(|e| runtime_error(e.into()))?;

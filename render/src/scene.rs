@@ -31,7 +31,7 @@ impl Scene {
     /// The robot: the body (`base`) in orange, the legs in grey.
     pub fn body(&mut self, links: &[BodyMesh]) {
         for l in links {
-            self.mesh(&l.vertices, &l.triangles, if l.link == "base" { BODY } else { LEG });
+            self.mesh(&l.world_vertices(), &l.triangles, if l.link == "base" { BODY } else { LEG });
         }
     }
 

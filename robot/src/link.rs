@@ -32,13 +32,44 @@ pub enum LinkError {
     Down(String),
 }
 
-/// One link of the robot's body as a triangle mesh in the world frame (metres, z up): its
-/// collision shapes where it is now. For renders.
+/// One link of the robot's body: its collision shapes as a triangle mesh in the link's own frame
+/// (metres), and where the link is now in the world (z up). For renders and recordings.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BodyMesh {
     pub link: String,
+    /// The link frame's origin in the world, metres.
+    pub position_m: [f32; 3],
+    /// The link frame's orientation in the world, a unit quaternion (w, x, y, z).
+    pub quat_wxyz: [f32; 4],
+    /// In the link's frame.
     pub vertices: Vec<[f32; 3]>,
     pub triangles: Vec<[u32; 3]>,
+}
+
+impl BodyMesh {
+    /// The vertices where they are now, in the world frame. (A quaternion rotation by hand: the
+    /// robot's contract crate carries no linear algebra library for these six lines.)
+    pub fn world_vertices(&self) -> Vec<[f32; 3]> {
+        let [w, qx, qy, qz] = self.quat_wxyz;
+        let cross = |a: [f32; 3], b: [f32; 3]| [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+        self.vertices
+            .iter()
+            .map(|&v| {
+                // v' = v + 2w (q × v) + 2 q × (q × v), q the quaternion's vector part.
+                let q = [qx, qy, qz];
+                let t = cross(q, v).map(|c| 2.0 * c);
+                let u = cross(q, t);
+                [0, 1, 2].map(|k| v[k] + w * t[k] + u[k] + self.position_m[k])
+            })
+            .collect()
+    }
+
+    /// The mean of its vertices in the world frame (where a camera following it looks).
+    pub fn centre(&self) -> [f32; 3] {
+        let world = self.world_vertices();
+        let n = world.len().max(1) as f32;
+        [0, 1, 2].map(|k| world.iter().map(|p| p[k]).sum::<f32>() / n)
+    }
 }
 
 pub trait Link {
@@ -60,5 +91,22 @@ pub trait Link {
     /// robot cannot be put anywhere (a real one), nothing was done.
     fn restore(&mut self, _state: &[u8]) -> Result<bool, LinkError> {
         Ok(false)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::BodyMesh;
+
+    #[test]
+    fn a_links_vertices_are_turned_and_moved_into_the_world() {
+        // A quarter turn about z (w = cos 45°, z = sin 45°), then 1 m up.
+        let h = std::f32::consts::FRAC_1_SQRT_2;
+        let mesh = BodyMesh { link: "l".into(), position_m: [0.0, 0.0, 1.0], quat_wxyz: [h, 0.0, 0.0, h], vertices: vec![[1.0, 0.0, 0.0], [0.0, 2.0, 0.0]], triangles: vec![] };
+        let world = mesh.world_vertices();
+        for (got, want) in world.iter().zip([[0.0, 1.0, 1.0], [-2.0, 0.0, 1.0]]) {
+            assert!(got.iter().zip(want).all(|(g, w)| (g - w).abs() < 1e-6), "{got:?} != {want:?}");
+        }
+        assert!(mesh.centre().iter().zip([-1.0, 0.5, 1.0]).all(|(g, w)| (g - w).abs() < 1e-6), "{:?}", mesh.centre());
     }
 }

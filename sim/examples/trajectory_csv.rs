@@ -20,7 +20,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut file = std::io::BufWriter::new(std::fs::File::create(&out)?);
     writeln!(file, "t_s,x_m,y_m,z_m,qw,qx,qy,qz,yaw_rad,tilt_rad")?;
     let mut result = Ok(());
-    let summary = run_script(&mut twin, &script, seconds, |t| {
+    let summary = run_script(&mut twin, &script, seconds, |s| {
+        let t = s.truth;
         let [w, x, y, z] = t.quat_wxyz;
         let [px, py, pz] = t.position_m;
         if result.is_ok() {

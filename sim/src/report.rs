@@ -6,7 +6,7 @@ use quaid_robot::ServoCommand;
 use serde::Serialize;
 
 use crate::scripted::Script;
-use crate::{Truth, Twin, TwinStats};
+use crate::{StepOutput, Truth, Twin, TwinStats};
 
 /// What a scripted run did, from simulator truth.
 #[derive(Clone, Debug, Serialize)]
@@ -28,8 +28,19 @@ pub struct Summary {
     pub stats: TwinStats,
 }
 
-/// Runs `script` for `duration_s`, calling `on_step` with the truth after every control period.
-pub fn run_script(twin: &mut Twin, script: &Script, duration_s: f64, mut on_step: impl FnMut(&Truth)) -> Summary {
+/// One control period of a scripted run, as [`run_script`] hands it on.
+pub struct ScriptStep<'a> {
+    pub twin: &'a Twin,
+    /// The command sent at its start.
+    pub command: &'a ServoCommand,
+    /// What the twin gave back (telemetry, mocap, interventions).
+    pub output: &'a StepOutput,
+    /// Simulator truth at its end.
+    pub truth: &'a Truth,
+}
+
+/// Runs `script` for `duration_s`, calling `on_step` after every control period.
+pub fn run_script(twin: &mut Twin, script: &Script, duration_s: f64, mut on_step: impl FnMut(&ScriptStep)) -> Summary {
     let period = twin.control_period_s();
     let steps = (duration_s / period).round() as u64;
     let start = twin.truth();
@@ -39,12 +50,12 @@ pub fn run_script(twin: &mut Twin, script: &Script, duration_s: f64, mut on_step
         let t = twin.truth().time_s;
         let cmd = ServoCommand { seq: k + 1, t_us: (t * 1e6) as u64, targets: script.targets(t) };
         twin.command(&cmd).expect("scripted targets are clamped to [-1, 1]");
-        twin.advance();
+        let output = twin.advance();
         let truth = twin.truth();
         height_sum += f64::from(truth.position_m[2]);
         min_height = min_height.min(truth.position_m[2]);
         max_tilt = max_tilt.max(truth.tilt_rad);
-        on_step(&truth);
+        on_step(&ScriptStep { twin, command: &cmd, output: &output, truth: &truth });
     }
     let wall_s = began.elapsed().as_secs_f64();
     let end = twin.truth();

@@ -36,7 +36,7 @@ fn a_shipped_policy_follows_the_line_and_the_quasi_circle() {
     for (name, period_s, max_xt) in [("line", 5.0, 0.35), ("quasi_circle", 1.0, 0.45)] {
         let course = Course::load(name).unwrap();
         let follow = FollowConfig { period_s, ..Default::default() };
-        let v = quaid_lab::validate::validate_policy(&config, &dir, &course, &follow, 60.0, 1000, 0.0).unwrap();
+        let v = quaid_lab::validate::validate_policy(&config, &dir, &course, &follow, 60.0, 1000, Default::default()).unwrap();
         assert!(v.completed, "{name}: {v:?}");
         assert_eq!((v.waypoints_reached, v.interventions), (course.waypoints.len() - 1, 0), "{name}");
         assert!(v.cross_track_max_m <= max_xt, "{name}: {} m off the course", v.cross_track_max_m);
@@ -65,7 +65,7 @@ fn a_scripted_steering_walker_follows_every_course() {
     // figure eight 125.0 s, 0.09 m; no interventions.
     for (name, max_s) in [("line", 40.0), ("quasi_circle", 100.0), ("figure_eight", 170.0)] {
         let course = Course::load(name).unwrap();
-        let v = quaid_lab::validate::validate_walker(&config, &course, &FollowConfig::default(), 180.0, 1000, 0.0).unwrap();
+        let v = quaid_lab::validate::validate_walker(&config, &course, &FollowConfig::default(), 180.0, 1000, Default::default()).unwrap();
         assert!(v.completed, "{name}: {:?}", v.stopped);
         assert_eq!((v.waypoints_reached, v.interventions), (course.waypoints.len() - 1, 0), "{name}");
         assert!(v.cross_track_max_m <= 0.15, "{name}: {} m off the course", v.cross_track_max_m);

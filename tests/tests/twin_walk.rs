@@ -14,7 +14,8 @@ fn stands_for_ten_seconds_at_nominal_height_without_drift() {
     let mut twin = Twin::from_config(twin_config("")).unwrap();
     let start = twin.truth().position_m;
     let nominal = twin.nominal_height_m();
-    let summary = run_script(&mut twin, &Script::Stand, 10.0, |t| {
+    let summary = run_script(&mut twin, &Script::Stand, 10.0, |s| {
+        let t = s.truth;
         assert!((t.position_m[2] - nominal).abs() < 0.01, "height {} vs nominal {nominal} at {} s", t.position_m[2], t.time_s);
     });
     let end = twin.truth().position_m;

@@ -5,6 +5,8 @@
 pub mod course;
 pub mod experiment;
 pub mod plot;
+#[cfg(feature = "rerun")]
+pub mod recording;
 #[cfg(feature = "render")]
 pub mod render;
 pub mod report;

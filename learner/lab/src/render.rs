@@ -50,9 +50,7 @@ pub fn render_validation(v: &Validation, dir: &Path) -> Result<Vec<PathBuf>> {
             let mut scene = ground(v, f.row + 1);
             scene.body(&f.body);
             let base = f.body.iter().find(|l| l.link == "base").or(f.body.first()).context("a frame without links")?;
-            let n = base.vertices.len().max(1) as f32;
-            let centre = [0, 1, 2].map(|k| base.vertices.iter().map(|p| p[k]).sum::<f32>() / n);
-            images.push(r.render(&scene, &Camera::follow(centre, 0.9))?);
+            images.push(r.render(&scene, &Camera::follow(base.centre(), 0.9))?);
         }
         let path = dir.join("robot.gif");
         // Hundredths of a second per frame: 2.5× the robot's clock.

@@ -9,7 +9,7 @@ use anyhow::{Context, Result, bail, ensure};
 use serde::{Deserialize, Serialize};
 
 use quaid_learner::config::{ActionMode, TrainConfig};
-use quaid_learner::env::{EpisodeKind, Environment};
+use quaid_learner::env::{EpisodeKind, Environment, Step};
 use quaid_learner::rtd3::Agent;
 use quaid_learner::RobotEnv;
 use quaid_models::GruEncoder;
@@ -85,17 +85,29 @@ pub struct Frame {
     pub body: Vec<quaid_robot::BodyMesh>,
 }
 
+/// What a validation run keeps besides its trajectory and figures.
+#[derive(Default)]
+pub struct Watch<'a> {
+    /// The body every this many seconds of the robot's clock, where the environment knows it
+    /// (0: never), for renders.
+    pub frame_every_s: f64,
+    /// Called after the reset (no step) and after every step, with the step's event ("",
+    /// "heading", "reached", "stall"): a recording.
+    pub on_step: Option<&'a mut dyn FnMut(&RobotEnv, Option<&Step>, &str) -> Result<()>>,
+}
+
 /// Runs `agent` (a policy without exploration) on `env` along `course` for at most `max_time_s`
-/// of the robot's clock, keeping the body every `frame_every_s` (0: never) where `env` knows it.
-/// The robot should stand at the course's start (the twin is put there by the caller); the run
-/// starts from wherever it is.
-pub fn follow(env: &mut RobotEnv, encoder: &GruEncoder, agent: &mut dyn Agent, course: Course, cfg: FollowConfig, max_time_s: f64, frame_every_s: f64) -> Result<Validation> {
+/// of the robot's clock, keeping what `watch` asks for. The robot should stand at the course's
+/// start (the twin is put there by the caller); the run starts from wherever it is.
+pub fn follow(env: &mut RobotEnv, encoder: &GruEncoder, agent: &mut dyn Agent, course: Course, cfg: FollowConfig, max_time_s: f64, mut watch: Watch) -> Result<Validation> {
+    let frame_every_s = watch.frame_every_s;
     ensure!(max_time_s.is_finite() && max_time_s > 0.0, "the validation's time limit must be a positive number of seconds, got {max_time_s}");
     course.validate()?;
     cfg.validate()?;
     let mut ctl = HeadingController::new(course.clone(), cfg.clone());
     let obs = env.reset(EpisodeKind::Test { offset_rad: 0.0 })?;
     let Some((mut p, yaw, t0)) = env.pose_now() else { bail!("the robot gave no pose: nothing to validate") };
+    let mut last_step: Option<Step> = None;
     let mut heading = yaw;
     let mut h = encoder.step(&obs, &encoder.reset());
     let mut state = [obs.as_slice(), &h].concat();
@@ -131,6 +143,9 @@ pub fn follow(env: &mut RobotEnv, encoder: &GruEncoder, agent: &mut dyn Agent, c
                 "stall"
             }
         };
+        if let Some(on_step) = watch.on_step.as_mut() {
+            on_step(env, last_step.as_ref(), event)?;
+        }
         let (_, yaw, _) = env.pose_now().expect("a pose once there was one");
         rows.push(TrajectoryRow { t_s: t - t0, x_m: p[0], y_m: p[1], yaw_rad: yaw, heading_rad: heading, waypoint: ctl.reached(), event });
         let xt = course.cross_track_m(p);
@@ -141,6 +156,9 @@ pub fn follow(env: &mut RobotEnv, encoder: &GruEncoder, agent: &mut dyn Agent, c
         let action = agent.act(&state);
         let out = env.step(&action)?;
         if out.terminal || out.truncated {
+            if let Some(on_step) = watch.on_step.as_mut() {
+                on_step(env, Some(&out), "intervention")?;
+            }
             interventions += 1;
             stopped = Some("the platform intervened (a fall, a stuck robot or the edge): the run was cut there".into());
             break;
@@ -151,6 +169,7 @@ pub fn follow(env: &mut RobotEnv, encoder: &GruEncoder, agent: &mut dyn Agent, c
         path += (q[0] - p[0]).hypot(q[1] - p[1]);
         ensure!(tq > t, "the robot's clock did not advance over a control step ({t} → {tq} s)");
         (p, t) = (q, tq);
+        last_step = Some(out);
     }
     Ok(Validation {
         completed: stopped.is_none(),
@@ -182,19 +201,19 @@ fn course_env(config: &TrainConfig, course: &Course, seed: u64) -> Result<RobotE
 }
 
 /// The policy of `checkpoint` follows `course` (what `quaid validate --checkpoint` does).
-pub fn validate_policy(config: &TrainConfig, checkpoint: &Path, course: &Course, follow_config: &FollowConfig, max_time_s: f64, seed: u64, frame_every_s: f64) -> Result<Validation> {
+pub fn validate_policy(config: &TrainConfig, checkpoint: &Path, course: &Course, follow_config: &FollowConfig, max_time_s: f64, seed: u64, watch: Watch) -> Result<Validation> {
     let mut env = course_env(config, course, seed)?;
     let (encoder, actor, device) = quaid_learner::eval::load_policy(config, &env, checkpoint)?;
-    follow(&mut env, &encoder, &mut quaid_learner::eval::Policy(&actor, &device), course.clone(), follow_config.clone(), max_time_s, frame_every_s)
+    follow(&mut env, &encoder, &mut quaid_learner::eval::Policy(&actor, &device), course.clone(), follow_config.clone(), max_time_s, watch)
 }
 
 /// The scripted steering walker follows `course` (what `quaid validate --walker` does).
-pub fn validate_walker(config: &TrainConfig, course: &Course, follow_config: &FollowConfig, max_time_s: f64, seed: u64, frame_every_s: f64) -> Result<Validation> {
+pub fn validate_walker(config: &TrainConfig, course: &Course, follow_config: &FollowConfig, max_time_s: f64, seed: u64, watch: Watch) -> Result<Validation> {
     let mut walker = SteeringWalker::new(config)?;
     let mut env = course_env(config, course, seed)?;
     let device = quaid_models::burn::prelude::Device::flex();
     let encoder = config.encoder.init(Environment::obs_dim(&env), 0, &device);
-    follow(&mut env, &encoder, &mut walker, course.clone(), follow_config.clone(), max_time_s, frame_every_s)
+    follow(&mut env, &encoder, &mut walker, course.clone(), follow_config.clone(), max_time_s, watch)
 }
 
 /// A scripted walker that steers: the reference gait without a residual, the stride of each side

@@ -8,7 +8,7 @@ use anyhow::Result;
 use quaid_robot::{Inbound, LinkError, ServoCommand};
 
 use super::pose::{Sample, pose};
-use super::robot::RobotEnv;
+use super::robot::{Readback, RobotEnv};
 use crate::LearnerError;
 
 /// How often a wait for a silent robot says so.
@@ -80,6 +80,7 @@ impl RobotEnv {
     }
 
     pub(super) fn sample(&mut self, inbound: &Inbound) -> Result<Sample> {
+        self.readback = Some(Readback { positions: inbound.telemetry.positions, current_a: inbound.telemetry.current_a });
         // The newest usable frame; a non-finite one is counted and never used.
         let mut fresh = None;
         for frame in inbound.mocap.iter().rev() {

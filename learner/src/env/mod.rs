@@ -22,4 +22,4 @@ pub use layout::{Layout, STRIDE_ACTIONS};
 pub use mirror::{Affine, Mirror};
 pub use pose::wrap;
 pub use reward::{ROBOT_METRICS, RewardTerms};
-pub use robot::{EnvCounters, RobotEnv};
+pub use robot::{EnvCounters, RobotEnv, Servos};

@@ -50,6 +50,25 @@ pub struct RobotEnv {
     /// The clock's frequency, Hz: the reference gait's (`[gait] frequency_hz`), free-running in
     /// direct mode (the observation's `clock`).
     pub(super) clock_hz: f64,
+    /// What the servos reported in the last telemetry sample (for recordings; not saved).
+    pub(super) readback: Option<Readback>,
+}
+
+/// The servos at the last exchange: the targets sent, and what the robot reported back.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Servos {
+    /// Normalised targets in [-1, 1], as sent.
+    pub targets: [f32; NUM_SERVOS],
+    /// The servos' positions read back, normalised like the targets.
+    pub positions: [f32; NUM_SERVOS],
+    /// Each servo's current, amperes.
+    pub current_a: [f32; NUM_SERVOS],
+}
+
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Readback {
+    pub(super) positions: [f32; NUM_SERVOS],
+    pub(super) current_a: [f32; NUM_SERVOS],
 }
 
 /// Link health counted over the whole run.
@@ -143,6 +162,7 @@ impl RobotEnv {
             stop: None,
             clock: Instant::now(),
             clock_hz: config.gait.frequency_hz,
+            readback: None,
         })
     }
 
@@ -187,6 +207,11 @@ impl RobotEnv {
     /// robot's clock in seconds.
     pub fn pose_now(&self) -> Option<([f64; 2], f64, f64)> {
         self.state.last.map(|s| (s.xy, s.yaw, s.t_us as f64 / 1e6))
+    }
+
+    /// The servos at the last exchange (none before the first).
+    pub fn servos(&self) -> Option<Servos> {
+        self.readback.map(|r| Servos { targets: self.state.targets, positions: r.positions, current_a: r.current_a })
     }
 
     /// The robot's body as meshes where the link knows it (the in-process twin), for renders.

@@ -81,7 +81,7 @@ impl World {
         self.links.iter().map(|(name, h)| (name.clone(), *self.physics.bodies[*h].position())).collect()
     }
 
-    /// Every link's collision shapes as triangle meshes where they are now (world frame).
+    /// Every link's collision shapes as triangle meshes in the link's frame, and where it is now.
     pub fn body_meshes(&self) -> Vec<quaid_robot::BodyMesh> {
         self.links
             .iter()
@@ -90,7 +90,7 @@ impl World {
                 let (mut vertices, mut triangles) = (Vec::new(), Vec::new());
                 for &c in body.colliders() {
                     let collider = &self.physics.colliders[c];
-                    let pose = *body.position() * *collider.position_wrt_parent().unwrap_or(&Pose::IDENTITY);
+                    let pose = *collider.position_wrt_parent().unwrap_or(&Pose::IDENTITY);
                     let (v, t) = match collider.shape().as_typed_shape() {
                         TypedShape::Cuboid(s) => s.to_trimesh(),
                         TypedShape::Capsule(s) => s.to_trimesh(12, 6),
@@ -103,7 +103,8 @@ impl World {
                     vertices.extend(v.into_iter().map(|p| pose.transform_point(p).to_array()));
                     triangles.extend(t.into_iter().map(|[a, b, c]| [a + base, b + base, c + base]));
                 }
-                quaid_robot::BodyMesh { link: name.clone(), vertices, triangles }
+                let at = body.position();
+                quaid_robot::BodyMesh { link: name.clone(), position_m: at.translation.to_array(), quat_wxyz: crate::mocap::quat_wxyz(at.rotation), vertices, triangles }
             })
             .collect()
     }

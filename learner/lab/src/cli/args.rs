@@ -134,7 +134,10 @@ pub struct EvalArgs {
     pub heading_offsets: Option<Vec<f64>>,
     /// Also write the result as JSON here.
     #[arg(long)]
-    pub json: Option<PathBuf>,
+    pub json: Option<PathBuf>,    /// Also write a Rerun recording here (open it with `rerun FILE.rrd`): the body in 3D, its
+    /// path and heading, the servos and the reward terms on the robot's clock.
+    #[arg(long, value_name = "FILE.rrd")]
+    pub rerun: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -170,7 +173,10 @@ pub struct ValidateArgs {
     pub out: Option<PathBuf>,
     /// Replace the validation already in --out (without it, one there is never overwritten).
     #[arg(long)]
-    pub overwrite: bool,
+    pub overwrite: bool,    /// Also write a Rerun recording here (open it with `rerun FILE.rrd`): the body in 3D, its
+    /// path and heading, the servos and the reward terms on the robot's clock.
+    #[arg(long, value_name = "FILE.rrd")]
+    pub rerun: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -237,7 +243,10 @@ pub struct SimArgs {
     pub csv: Option<PathBuf>,
     /// Also print the torque margin per joint, standing and in the reference gait (two more runs).
     #[arg(long)]
-    pub margin: bool,
+    pub margin: bool,    /// Also write a Rerun recording here (open it with `rerun FILE.rrd`): the body in 3D, its
+    /// path and the servos on the robot's clock.
+    #[arg(long, value_name = "FILE.rrd")]
+    pub rerun: Option<PathBuf>,
 }
 
 #[derive(Clone, Copy, ValueEnum)]

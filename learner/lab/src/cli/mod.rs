@@ -21,6 +21,10 @@ use train::train;
 use twin::twin;
 use validate::validate;
 
+/// What `--rerun` says in a binary built without the feature.
+#[cfg(not(feature = "rerun"))]
+const NO_RERUN: &str = "--rerun needs quaid built with the `rerun` feature (cargo build -p quaid-lab --features rerun)";
+
 pub fn dispatch(command: Command) -> Result<()> {
     match command {
         Command::Sim(args) => sim(args),

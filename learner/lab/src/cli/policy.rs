@@ -64,6 +64,21 @@ pub fn eval(args: EvalArgs) -> Result<()> {
     let offsets = args.heading_offsets.clone().unwrap_or_else(|| config.run.test_heading_offsets_deg.clone());
     config.run.test_heading_offsets_deg = offsets.clone();
     let mut env = open_env(&config, twin)?;
+    #[cfg(not(feature = "rerun"))]
+    anyhow::ensure!(args.rerun.is_none(), "{}", super::NO_RERUN);
+    #[cfg(feature = "rerun")]
+    let (result, recorded) = match &args.rerun {
+        Some(file) => {
+            let mut recorder = quaid_lab::recording::Recorder::create(file, &format!("quaid eval {}", args.checkpoint.display()))?;
+            let mut env = quaid_lab::recording::Recorded { env: &mut env, recorder: &mut recorder, failed: None };
+            let result = quaid_learner::evaluate(&config, &mut env, &args.checkpoint, &offsets, args.episodes)?;
+            // The figures are printed and written even if the recording failed.
+            let failed = env.failed.take();
+            (result, Some(failed.map_or_else(|| recorder.finish(), Err).map(|()| file)))
+        }
+        None => (quaid_learner::evaluate(&config, &mut env, &args.checkpoint, &offsets, args.episodes)?, None),
+    };
+    #[cfg(not(feature = "rerun"))]
     let result = quaid_learner::evaluate(&config, &mut env, &args.checkpoint, &offsets, args.episodes)?;
     for (i, r) in result.rounds.iter().enumerate() {
         println!("round {i}: {}", describe(r));
@@ -71,6 +86,11 @@ pub fn eval(args: EvalArgs) -> Result<()> {
     println!("mean over {} round(s) at offsets {offsets:?}°: {}", result.rounds.len(), describe(&result.mean));
     if let Some(path) = &args.json {
         std::fs::write(path, serde_json::to_string_pretty(&result)?).with_context(|| format!("writing {}", path.display()))?;
+    }
+    #[cfg(feature = "rerun")]
+    if let Some(recorded) = recorded {
+        let file = recorded.context("the Rerun recording (the figures are written)")?;
+        println!("recorded: {} (open it with `rerun {}`)", file.display(), file.display());
     }
     Ok(())
 }

@@ -36,11 +36,25 @@ pub fn sim(args: SimArgs) -> Result<()> {
             p.pattern, p.frequency_hz, mm(p.stride_m), mm(p.lift_m), mm(p.height_m), w.gait.peak_joint_speed(), twin.robot().config.servo.rated_speed_rad_s()
         );
     }
+    #[cfg(feature = "rerun")]
+    let mut recorder = args.rerun.as_deref().map(|f| quaid_lab::recording::Recorder::create(f, &format!("quaid sim --gait {}", clap::ValueEnum::to_possible_value(&args.gait).expect("no gait is skipped").get_name()))).transpose()?;
+    #[cfg(not(feature = "rerun"))]
+    anyhow::ensure!(args.rerun.is_none(), "{}", super::NO_RERUN);
+    let mut recording: Result<()> = Ok(());
     let mut rows = String::from("t_s,x_m,y_m,z_m,yaw_rad,tilt_rad\n");
-    let summary = run_script(&mut twin, &script, args.duration, |t| {
+    let summary = run_script(&mut twin, &script, args.duration, |s| {
+        let t = s.truth;
         let [x, y, z] = t.position_m;
         rows.push_str(&format!("{:.3},{x},{y},{z},{},{}\n", t.time_s, t.yaw_rad, t.tilt_rad));
+        #[cfg(feature = "rerun")]
+        if let (Some(r), Ok(())) = (recorder.as_mut(), &recording) {
+            recording = r.script_step(s);
+        }
     });
+    #[cfg(feature = "rerun")]
+    if let Some(r) = recorder {
+        recording = recording.and_then(|()| r.finish());
+    }
     if let Some(path) = &args.csv {
         std::fs::write(path, rows).with_context(|| format!("writing the trajectory to {}", path.display()))?;
     }
@@ -53,7 +67,7 @@ pub fn sim(args: SimArgs) -> Result<()> {
         let table = quaid_sim::margin::table(&stand, &walk);
         if args.json { eprint!("{table}") } else { print!("{table}") }
     }
-    Ok(())
+    recording.context("the Rerun recording (everything else is written)")
 }
 
 fn print_summary(s: &Summary) {

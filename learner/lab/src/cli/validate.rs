@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use quaid_learner::TrainConfig;
 
 use super::args::ValidateArgs;
@@ -29,9 +29,31 @@ pub fn validate(args: ValidateArgs) -> Result<()> {
         anyhow::ensure!(!args.render, "--render needs quaid built with the `render` feature (cargo build -p quaid-lab --features render)");
         0.0
     };
+    let mut watch = quaid_lab::validate::Watch { frame_every_s, on_step: None };
+    #[cfg(feature = "rerun")]
+    let mut recorder = match &args.rerun {
+        Some(file) => {
+            let r = quaid_lab::recording::Recorder::create(file, &format!("quaid validate --course {}", course.name))?;
+            r.course(&course)?;
+            Some(r)
+        }
+        None => None,
+    };
+    #[cfg(feature = "rerun")]
+    let mut record = |env: &quaid_learner::RobotEnv, step: Option<&quaid_learner::env::Step>, event: &str| -> Result<()> {
+        let r = recorder.as_mut().expect("recording");
+        r.env(env, step)?;
+        if !event.is_empty() { r.event(event) } else { Ok(()) }
+    };
+    #[cfg(feature = "rerun")]
+    if args.rerun.is_some() {
+        watch.on_step = Some(&mut record);
+    }
+    #[cfg(not(feature = "rerun"))]
+    anyhow::ensure!(args.rerun.is_none(), "{}", super::NO_RERUN);
     let v = match &args.checkpoint {
-        Some(checkpoint) => quaid_lab::validate::validate_policy(&config, checkpoint, &course, &follow, args.max_time_s, args.seed, frame_every_s)?,
-        None => quaid_lab::validate::validate_walker(&config, &course, &follow, args.max_time_s, args.seed, frame_every_s)?,
+        Some(checkpoint) => quaid_lab::validate::validate_policy(&config, checkpoint, &course, &follow, args.max_time_s, args.seed, watch)?,
+        None => quaid_lab::validate::validate_walker(&config, &course, &follow, args.max_time_s, args.seed, watch)?,
     };
     v.save(&out)?;
     println!(
@@ -48,9 +70,13 @@ pub fn validate(args: ValidateArgs) -> Result<()> {
         v.stopped.as_ref().map(|s| format!(" ({s})")).unwrap_or_default()
     );
     println!("written: validation.json, trajectory.csv, trajectory.svg, trajectory.png in {}", out.display());
+    #[cfg(feature = "rerun")]
+    if let (Some(r), Some(file)) = (recorder, &args.rerun) {
+        r.finish().context("the Rerun recording (everything else is written)")?;
+        println!("recorded: {} (open it with `rerun {}`)", file.display(), file.display());
+    }
     #[cfg(feature = "render")]
     if args.render {
-        use anyhow::Context as _;
         // Everything above is written whether or not there is an adapter.
         let written = quaid_lab::render::render_validation(&v, &out).context("rendering the run (everything else is written)")?;
         println!("rendered: {}", written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));

@@ -154,7 +154,7 @@ fn validated(config: &ExperimentConfig, strategy: &Strategy, seed: u64, train_co
             Some(v) => v,
             None => {
                 bar.set_message(format!("validating on {name}"));
-                let v = validate_policy(train_config, &RunDir::new(dir).best(), &course, &follow_config, max_time_s, config.validation.seed, 0.0)?;
+                let v = validate_policy(train_config, &RunDir::new(dir).best(), &course, &follow_config, max_time_s, config.validation.seed, Default::default())?;
                 v.save(&vdir)?;
                 v
             }
