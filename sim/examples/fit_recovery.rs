@@ -3,7 +3,7 @@
 //! parameter against the truth, and the objective at the truth itself (what noise alone leaves).
 //!
 //!     cargo run --release -p quaid-sim --example fit_recovery -- [EVALS] [DIR | --noise-seed N]
-//!     cargo run --release -p quaid-sim --example fit_recovery -- EVALS --seeds 1,2,3
+//!     cargo run --release -p quaid-sim --example fit_recovery -- EVALS --seeds 1,2,3 [--bootstrap B]
 //!
 //! The fixed perturbation: stall torque × 1.2, no-load speed × 0.85, body mass × 1.25, foot
 //! friction × 0.75, latency + 20 ms, its noise and jitter drawn with seed 99 (or N). With DIR
@@ -16,7 +16,7 @@ use quaid_sim::fit::params::PARAMS;
 use quaid_sim::fit::{FitOptions, Fitter};
 use quaid_sim::{RobotModel, TwinConfig};
 
-fn recover(config: &TwinConfig, model: &RobotModel, pc: &TwinConfig, pm: &RobotModel, evals: usize) {
+fn recover(config: &TwinConfig, model: &RobotModel, pc: &TwinConfig, pm: &RobotModel, evals: usize, bootstrap: usize) {
     let rec = known::record(pc, pm, &ExcitationConfig::default()).unwrap();
     println!("recorded {} rows, stopped {:?}", rec.rows.len(), rec.footer.as_ref().and_then(|f| f.stopped.clone()));
     let fitter = Fitter::new(&rec, config, model, FitOptions { max_evals: evals, ..Default::default() }).unwrap();
@@ -30,10 +30,18 @@ fn recover(config: &TwinConfig, model: &RobotModel, pc: &TwinConfig, pm: &RobotM
     let e = quaid_sim::fit::problem::total(&w, &p);
     println!("at truth rms {:?} objective {:.3}", e.rms(), e.objective());
     let mut last = 0;
-    let (report, _x) = fitter.run(&mut |p| if p.evaluations >= last + 100 { last = p.evaluations; eprintln!("evals {} best {:.4} {:.0}s", p.evaluations, p.best, p.seconds) }).unwrap();
+    let (mut report, x) = fitter.run(&mut |p| if p.evaluations >= last + 100 { last = p.evaluations; eprintln!("evals {} best {:.4} {:.0}s", p.evaluations, p.best, p.seconds) }).unwrap();
+    if bootstrap > 0 {
+        let refits = fitter.bootstrap(&rec, &x, config, bootstrap, &mut |b, p| if p.evaluations % 100 < 10 { eprintln!("resample {} evals {} best {:.4} {:.0}s", b + 1, p.evaluations, p.best, p.seconds) }).unwrap();
+        for (b, r) in refits.iter().enumerate() {
+            let values: Vec<String> = report.params.iter().zip(r).map(|(p, &xb)| format!("{} {:.4}", p.name, PARAMS.iter().find(|d| d.name == p.name).unwrap().value(p.nominal, xb))).collect();
+            println!("refit {}: {}", b + 1, values.join(", "));
+        }
+        fitter.apply_bootstrap(&mut report, &x, &refits);
+    }
     for (p, def) in report.params.iter().zip(&PARAMS) {
         let truth = def.get(pc, pm);
-        println!("{:24} nominal {:9.5} truth {:9.5} fitted {:9.5} ({:+6.1} %) se {:7.4} identifiable {}", p.name, p.nominal, truth, p.fitted, 100.0 * (p.fitted / truth - 1.0), p.std_error, p.identifiable);
+        println!("{:24} nominal {:9.5} truth {:9.5} fitted {:9.5} ({:+6.1} %) se {:7.4} bootstrap {:7.4} identifiable {}", p.name, p.nominal, truth, p.fitted, 100.0 * (p.fitted / truth - 1.0), p.std_error, p.bootstrap_max_dev.unwrap_or(f64::NAN), p.identifiable);
     }
     let ratio = report.before_error.objective / report.after_error.objective;
     println!("held-out before {:?}\nafter {:?}\nheld-out objective {:.2} -> {:.2} ({ratio:.1}x); fit {:.3} -> {:.3}; {} evals {:.0}s", report.before_error.rms, report.after_error.rms, report.before_error.objective, report.after_error.objective, report.fit_before, report.fit_after, report.evaluations, report.seconds);
@@ -42,6 +50,8 @@ fn recover(config: &TwinConfig, model: &RobotModel, pc: &TwinConfig, pm: &RobotM
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let evals: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(700);
+    // `--bootstrap B`: each fit checked by B resamples from the fitted twin, refitted.
+    let bootstrap = args.iter().position(|a| a == "--bootstrap").and_then(|i| args.get(i + 1)?.parse().ok()).unwrap_or(0);
     let config = TwinConfig::default();
     let model = config.robot_model().unwrap();
     if args.get(2).map(String::as_str) == Some("--seeds") {
@@ -49,18 +59,18 @@ fn main() {
             let p = Perturbation::drawn(seed);
             println!("== seed {seed}: factors {:.3?}, latency +{:.1} ms", p.factors, p.extra_latency_s * 1e3);
             let (pc, pm) = p.apply(&config, &model, 1000 + seed);
-            recover(&config, &model, &pc, &pm, evals);
+            recover(&config, &model, &pc, &pm, evals, bootstrap);
         }
         return;
     }
     // `--noise-seed N`: the same perturbation recorded with other noise and jitter draws.
     let noise_seed = args.iter().position(|a| a == "--noise-seed").and_then(|i| args.get(i + 1)?.parse().ok()).unwrap_or(99);
     let (pc, pm) = Perturbation { factors: [1.2, 0.85, 1.25, 0.75], extra_latency_s: 0.02 }.apply(&config, &model, noise_seed);
-    if let Some(dir) = args.get(2).filter(|a| *a != "--noise-seed") {
+    if let Some(dir) = args.get(2).filter(|a| !a.starts_with("--")) {
         // The perturbed twin on disk (for `quaid record` and `quaid eval` against it).
         let path = quaid_sim::fit::write_fitted(std::path::Path::new(dir), &pc, &pm, &model, "nothing: a known perturbation of the nominal twin").unwrap();
         println!("the perturbed twin: {}", path.display());
         return;
     }
-    recover(&config, &model, &pc, &pm, evals);
+    recover(&config, &model, &pc, &pm, evals, bootstrap);
 }

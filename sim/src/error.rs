@@ -21,4 +21,6 @@ pub enum SimError {
     BadCommand(String),
     #[error("twin snapshot: {0}")]
     Snapshot(String),
+    #[error("fit: {0}")]
+    Fit(String),
 }

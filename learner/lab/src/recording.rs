@@ -83,7 +83,7 @@ impl Recorder {
             let [w, x, y, z] = l.quat_wxyz;
             self.rec.log(entity, &rerun::Transform3D::from_translation_rotation(l.position_m, rerun::Quaternion::from_xyzw([x, y, z, w])))?;
         }
-        self.meshes = true;
+        self.meshes |= !body.is_empty();
         Ok(())
     }
 

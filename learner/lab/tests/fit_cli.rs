@@ -20,15 +20,23 @@ fn record_then_fit_writes_a_twin_that_runs() {
     let again = quaid(&dir, &["record", "--out", "robot.jsonl"]);
     assert!(!again.status.success() && String::from_utf8_lossy(&again.stderr).contains("nothing was overwritten"));
 
-    let out = quaid(&dir, &["fit", "--log", "robot.jsonl", "--evals", "12", "--only", "stall torque,latency", "--json"]);
+    let out = quaid(&dir, &["fit", "--log", "robot.jsonl", "--evals", "12", "--only", "stall torque,latency", "--bootstrap", "2", "--json"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(report["params"].as_array().unwrap().len(), 2);
+    // The bootstrap's two refits: each parameter's largest distance from the fit, and a verdict
+    // that holds it.
+    assert_eq!(report["bootstrap_draws"], 2);
+    for p in report["params"].as_array().unwrap() {
+        let dev = p["bootstrap_max_dev"].as_f64().unwrap_or_else(|| panic!("no bootstrap figure: {p}"));
+        assert!(dev.is_finite() && dev >= 0.0, "{p}");
+    }
     assert!(report["before_error"]["objective"].as_f64().unwrap() > 0.0);
     assert!(report["after_error"]["objective"].as_f64().unwrap() > 0.0);
     for file in ["twin.toml", "robot.toml", "robot.urdf", "fit.md", "fit.json", "train.toml"] {
         assert!(dir.join("fit-robot").join(file).is_file(), "{file}");
     }
+    assert!(std::fs::read_to_string(dir.join("fit-robot/fit.md")).unwrap().contains("each of 2 bootstrap refits"));
     let sim = quaid(&dir, &["sim", "--config", "fit-robot/twin.toml", "--duration", "1"]);
     assert!(sim.status.success(), "the fitted twin runs: {}", String::from_utf8_lossy(&sim.stderr));
 

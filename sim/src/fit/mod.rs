@@ -60,6 +60,9 @@ pub struct FittedParam {
     /// One standard error: relative (a fraction) for a scale parameter, in `unit` for an offset.
     pub std_error: f64,
     pub relative: bool,
+    /// With a bootstrap ([`Fitter::bootstrap`]): the largest distance of a refit from `fitted`,
+    /// in `std_error`'s terms.
+    pub bootstrap_max_dev: Option<f64>,
     pub identifiable: bool,
 }
 
@@ -89,6 +92,8 @@ pub struct FitReport {
     pub windows_held_out: usize,
     pub evaluations: usize,
     pub seconds: f64,
+    /// Resamples refitted by a bootstrap (0: none).
+    pub bootstrap_draws: usize,
 }
 
 /// A recording made ready to fit: its windows, the predictor twin, the parameters to fit.
@@ -208,6 +213,7 @@ impl Fitter {
                     fitted: p.value(nominal, best[k]),
                     std_error,
                     relative: matches!(p.map, params::Map::Scale { .. }),
+                    bootstrap_max_dev: None,
                     identifiable: std_error.is_finite() && 2.0 * std_error <= p.resolution,
                 }
             })
@@ -222,6 +228,7 @@ impl Fitter {
             windows_held_out: self.selected(true).len(),
             evaluations,
             seconds: began.elapsed().as_secs_f64(),
+            bootstrap_draws: 0,
         };
         Ok((report, best))
     }
@@ -285,6 +292,37 @@ impl Fitter {
 }
 
 impl Fitter {
+    /// A parametric bootstrap of the fit at `x` — the local standard error sees neither the
+    /// objective's valleys nor the predictor's bias: `draws` resamples (the recording's
+    /// commands replayed by the fitted twin with `nominal`'s noise and timing, seeds
+    /// `nominal.seed + 1 …`), each fitted again as this fit was, from the nominal twin. Returns
+    /// each refit's coordinates.
+    pub fn bootstrap(&self, rec: &Recording, x: &[f64], nominal: &TwinConfig, draws: usize, progress: &mut dyn FnMut(usize, &Progress)) -> Result<Vec<Vec<f64>>, SimError> {
+        (0..draws)
+            .map(|b| {
+                let (mut twin, model) = self.fitted_twin(x, nominal);
+                twin.seed = nominal.seed.wrapping_add(1 + b as u64);
+                let resample = known::replay(&twin, &model, rec).map_err(|e| SimError::Fit(format!("bootstrap resample {}: {e}", b + 1)))?;
+                let refit = Fitter::new(&resample, nominal, &self.model, self.options.clone())?;
+                let (best, _) = refit.minimise(&vec![0.0; self.active.len()], 0.5, self.options.max_evals, Instant::now(), &mut |p| progress(b, p))?;
+                Ok(best)
+            })
+            .collect()
+    }
+
+    /// What the bootstrap's `refits` of the fit at `x` say, into `report`: each parameter's
+    /// largest distance of a refit from the fit; it stays identifiable only if every refit is
+    /// within its resolution of the fit.
+    pub fn apply_bootstrap(&self, report: &mut FitReport, x: &[f64], refits: &[Vec<f64>]) {
+        for (k, p) in report.params.iter_mut().enumerate() {
+            let def = &PARAMS[self.active[k]];
+            let dev = refits.iter().map(|r| def.error_of((r[k] - x[k]).abs())).fold(0.0, f64::max);
+            p.bootstrap_max_dev = Some(dev);
+            p.identifiable &= dev <= def.resolution;
+        }
+        report.bootstrap_draws = refits.len();
+    }
+
     /// The fitted twin at `x` as a user runs it: the fitted values, with `nominal`'s seed,
     /// measurement noise, sensors and domain randomization (the predictor has none).
     pub fn fitted_twin(&self, x: &[f64], nominal: &TwinConfig) -> (TwinConfig, RobotModel) {

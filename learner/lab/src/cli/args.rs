@@ -291,6 +291,12 @@ pub struct FitArgs {
     /// Fit only these parameters (comma-separated names, as the report lists them).
     #[arg(long, value_delimiter = ',')]
     pub only: Vec<String>,
+    /// Also check each parameter by a parametric bootstrap: this many resamples (the
+    /// recording's commands replayed by the fitted twin with the twin's noise and timing), each
+    /// refitted as the fit was; a parameter is identifiable only if every refit lands within its
+    /// resolution of the fit. Each resample costs a fit's time.
+    #[arg(long, default_value_t = 0)]
+    pub bootstrap: usize,
     /// Print the report's numbers as JSON (before_error, after_error, params).
     #[arg(long)]
     pub json: bool,

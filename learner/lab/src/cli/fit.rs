@@ -88,12 +88,23 @@ pub fn fit(args: FitArgs) -> Result<()> {
         std::thread::available_parallelism().map_or(1, |n| n.get())
     );
     let mut shown = 0;
-    let (report, x) = fitter.run(&mut |p| {
+    let (mut report, x) = fitter.run(&mut |p| {
         if p.evaluations >= shown + 100 {
             shown = p.evaluations;
             eprintln!("  {:>5} predictions, best objective {:.3}, {:.0} s", p.evaluations, p.best, p.seconds);
         }
     })?;
+    if args.bootstrap > 0 {
+        eprintln!("bootstrap: {} resamples from the fitted twin, each refitted ({} predictions each)", args.bootstrap, args.evals);
+        let mut shown = (usize::MAX, 0);
+        let refits = fitter.bootstrap(&rec, &x, &twin, args.bootstrap, &mut |b, p| {
+            if shown.0 != b || p.evaluations >= shown.1 + 100 {
+                shown = (b, p.evaluations);
+                eprintln!("  resample {}/{}: {:>5} predictions, best objective {:.3}, {:.0} s", b + 1, args.bootstrap, p.evaluations, p.best, p.seconds);
+            }
+        })?;
+        fitter.apply_bootstrap(&mut report, &x, &refits);
+    }
     let (fitted, fitted_model) = fitter.fitted_twin(&x, &twin);
     let twin_path = write_fitted(&out, &fitted, &fitted_model, &model, &args.log.display().to_string())?;
     let train_path = write_training_file(&args.config, &out, &fitted)?;
@@ -135,13 +146,18 @@ fn write_training_file(config: &Option<PathBuf>, out: &Path, fitted: &quaid_sim:
 fn markdown(r: &FitReport, log: &Path, twin: &Path) -> String {
     let mut s = format!("# Fit of the twin to {}\n\n", log.display());
     s += &format!("{} windows fitted, {} held out; {} replays in {:.0} s. Fitted twin: {} (its robot beside it).\n\n", r.windows_fitted, r.windows_held_out, r.evaluations, r.seconds, twin.display());
-    s += "| parameter | nominal | fitted | ± (1 s.e.) | |\n|---|---|---|---|---|\n";
+    s += "| parameter | nominal | fitted | ± (1 s.e.) | bootstrap: refits within | |\n|---|---|---|---|---|---|\n";
+    let terms = |p: &quaid_sim::fit::FittedParam, v: f64| if !v.is_finite() { "∞".into() } else if p.relative { format!("{:.1} %", 100.0 * v) } else { format!("{:.4} {}", v, p.unit) };
     for p in &r.params {
-        let se = if !p.std_error.is_finite() { "∞".into() } else if p.relative { format!("{:.1} %", 100.0 * p.std_error) } else { format!("{:.4} {}", p.std_error, p.unit) };
         let verdict = if p.identifiable { "identifiable" } else { "not identifiable from this recording" };
-        s += &format!("| {} ({}) | {:.4} | {:.4} | {se} | {verdict} |\n", p.name, p.unit, p.nominal, p.fitted);
+        let boot = p.bootstrap_max_dev.map_or("—".into(), |d| terms(p, d));
+        s += &format!("| {} ({}) | {:.4} | {:.4} | {} | {boot} | {verdict} |\n", p.name, p.unit, p.nominal, p.fitted, terms(p, p.std_error));
     }
-    s += "\n\"Identifiable\": this recording pins the value within its resolution (two local standard errors). A twin that differs from the robot in what is not fitted can still pin a wrong value.\n";
+    s += "\n\"Identifiable\": this recording pins the value within its resolution (two local standard errors";
+    if r.bootstrap_draws > 0 {
+        s += &format!(", and each of {} bootstrap refits within the resolution of the fit", r.bootstrap_draws);
+    }
+    s += "). A twin that differs from the robot in what is not fitted can still pin a wrong value.\n";
     s += "\nPrediction error on the held-out windows (RMS, each signal averaged over 5 control periods):\n\n| signal | nominal twin | fitted twin | ratio |\n|---|---|---|---|\n";
     for ((name, unit, before), (_, _, after)) in r.before_error.rms.iter().map(|(a, b, c)| (a, b, *c)).zip(r.after_error.rms.iter().map(|(a, b, c)| (a, b, *c))) {
         s += &format!("| {name} ({unit}) | {before:.4} | {after:.4} | {:.2} |\n", before / after.max(1e-12));
