@@ -39,11 +39,16 @@ pub fn validate(args: ValidateArgs) -> Result<()> {
         }
         None => None,
     };
+    // A recording that fails (a full disk) stops recording; the validation goes on and is written.
+    #[cfg(feature = "rerun")]
+    let mut failed: Option<anyhow::Error> = None;
     #[cfg(feature = "rerun")]
     let mut record = |env: &quaid_learner::RobotEnv, step: Option<&quaid_learner::env::Step>, event: &str| -> Result<()> {
-        let r = recorder.as_mut().expect("recording");
-        r.env(env, step)?;
-        if !event.is_empty() { r.event(event) } else { Ok(()) }
+        if let (Some(r), None) = (recorder.as_mut(), &failed) {
+            let done = r.env(env, step).and_then(|()| if event.is_empty() { Ok(()) } else { r.event(event) });
+            failed = done.err();
+        }
+        Ok(())
     };
     #[cfg(feature = "rerun")]
     if args.rerun.is_some() {
@@ -72,7 +77,7 @@ pub fn validate(args: ValidateArgs) -> Result<()> {
     println!("written: validation.json, trajectory.csv, trajectory.svg, trajectory.png in {}", out.display());
     #[cfg(feature = "rerun")]
     if let (Some(r), Some(file)) = (recorder, &args.rerun) {
-        r.finish().context("the Rerun recording (everything else is written)")?;
+        failed.map_or_else(|| r.finish(), Err).context("the Rerun recording (everything else is written)")?;
         println!("recorded: {} (open it with `rerun {}`)", file.display(), file.display());
     }
     #[cfg(feature = "render")]
