@@ -82,6 +82,11 @@ pub trait Link {
     fn body(&self) -> Option<Vec<BodyMesh>> {
         None
     }
+    /// Where [`Link::body`] knows the body: every link's name, position and orientation
+    /// (w, x, y, z) alone, without building its meshes again.
+    fn link_poses(&self) -> Option<Vec<(String, [f32; 3], [f32; 4])>> {
+        None
+    }
     /// The robot's whole state as bytes where the link holds it (the in-process twin), for
     /// resumable checkpoints. A real robot is where it is: None.
     fn snapshot(&self) -> Option<Vec<u8>> {

@@ -237,6 +237,10 @@ impl quaid_robot::Link for Twin {
         Some(self.world.body_meshes())
     }
 
+    fn link_poses(&self) -> Option<Vec<(String, [f32; 3], [f32; 4])>> {
+        Some(Twin::link_poses(self))
+    }
+
     fn snapshot(&self) -> Option<Vec<u8>> {
         Some(Twin::snapshot(self))
     }

@@ -40,6 +40,8 @@ pub struct Recorder {
     logged_path: usize,
     meshes: bool,
     servo_names: [String; NUM_SERVOS],
+    /// The first failure of a [`Recorder::keep`] (a full disk): reported by [`Recorder::finish`].
+    failed: Option<anyhow::Error>,
 }
 
 impl Recorder {
@@ -53,7 +55,7 @@ impl Recorder {
         let [hx, hy] = PLATFORM_M.map(|s| (s / 2.0) as f32);
         let outline = [[-hx, -hy, 0.0], [hx, -hy, 0.0], [hx, hy, 0.0], [-hx, hy, 0.0], [-hx, -hy, 0.0]];
         rec.log_static("world/platform", &rerun::LineStrips3D::new([outline]).with_colors([rerun::Color::from_rgb(120, 120, 120)]))?;
-        Ok(Self { rec, path: Vec::new(), logged_path: 0, meshes: false, servo_names: servo_names() })
+        Ok(Self { rec, path: Vec::new(), logged_path: 0, meshes: false, servo_names: servo_names(), failed: None })
     }
 
     /// The course: its polyline and its waypoints (static: the same at every time).
@@ -71,20 +73,31 @@ impl Recorder {
         self.rec.set_duration_secs(TIMELINE, t_s.max(0.0));
     }
 
-    /// Every link where it is now; the first call also logs their geometry (in each link's frame).
+    /// Every link's geometry (static, in the link's frame) and where it is now.
     pub fn body(&mut self, body: &[BodyMesh]) -> Result<()> {
         for l in body {
-            let entity = format!("world/robot/{}", l.link);
-            if !self.meshes {
-                let colour = if l.link == "base" { rerun::datatypes::Rgba32::from_rgb(235, 130, 40) } else { rerun::datatypes::Rgba32::from_rgb(150, 150, 155) };
-                let mesh = rerun::Mesh3D::new(l.vertices.clone()).with_triangle_indices(l.triangles.iter().map(|&[a, b, c]| rerun::TriangleIndices(rerun::datatypes::UVec3D::new(a, b, c)))).with_albedo_factor(colour);
-                self.rec.log_static(entity.as_str(), &mesh)?;
-            }
-            let [w, x, y, z] = l.quat_wxyz;
-            self.rec.log(entity, &rerun::Transform3D::from_translation_rotation(l.position_m, rerun::Quaternion::from_xyzw([x, y, z, w])))?;
+            let colour = if l.link == "base" { rerun::datatypes::Rgba32::from_rgb(235, 130, 40) } else { rerun::datatypes::Rgba32::from_rgb(150, 150, 155) };
+            let mesh = rerun::Mesh3D::new(l.vertices.clone()).with_triangle_indices(l.triangles.iter().map(|&[a, b, c]| rerun::TriangleIndices(rerun::datatypes::UVec3D::new(a, b, c)))).with_albedo_factor(colour);
+            self.rec.log_static(format!("world/robot/{}", l.link), &mesh)?;
         }
         self.meshes |= !body.is_empty();
+        self.links(body.iter().map(|l| (l.link.as_str(), l.position_m, l.quat_wxyz)))
+    }
+
+    /// Every link where it is now (name, position, orientation w, x, y, z).
+    pub fn links<'a>(&self, poses: impl IntoIterator<Item = (&'a str, [f32; 3], [f32; 4])>) -> Result<()> {
+        for (link, position, [w, x, y, z]) in poses {
+            self.rec.log(format!("world/robot/{link}"), &rerun::Transform3D::from_translation_rotation(position, rerun::Quaternion::from_xyzw([x, y, z, w])))?;
+        }
         Ok(())
+    }
+
+    /// Where the link knows the body: its geometry the first time, its links' poses after.
+    fn body_of(&mut self, poses: Option<Vec<(String, [f32; 3], [f32; 4])>>, meshes: impl FnOnce() -> Option<Vec<BodyMesh>>) -> Result<()> {
+        if !self.meshes {
+            return meshes().map_or(Ok(()), |b| self.body(&b));
+        }
+        self.links(poses.iter().flatten().map(|(l, p, q)| (l.as_str(), *p, *q)))
     }
 
     /// The body's position on the ground (its path) and the commanded heading, radians.
@@ -142,9 +155,7 @@ impl Recorder {
     pub fn env(&mut self, env: &RobotEnv, step: Option<&Step>) -> Result<()> {
         let Some((xy, _, t_s)) = env.pose_now() else { return Ok(()) };
         self.at(t_s);
-        if let Some(body) = env.body() {
-            self.body(&body)?;
-        }
+        self.body_of(if self.meshes { env.link_poses() } else { None }, || env.body())?;
         self.pose(xy, Some(env.heading()))?;
         if let Some(s) = env.servos() {
             self.servos(&s)?;
@@ -159,14 +170,27 @@ impl Recorder {
     pub fn script_step(&mut self, s: &quaid_sim::report::ScriptStep) -> Result<()> {
         let telemetry = &s.output.telemetry;
         self.at(telemetry.t_us as f64 / 1e6);
-        self.body(&quaid_robot::Link::body(s.twin).unwrap_or_default())?;
+        self.body_of(Some(s.twin.link_poses()), || quaid_robot::Link::body(s.twin))?;
         let [x, y, _] = s.truth.position_m;
         self.pose([f64::from(x), f64::from(y)], None)?;
         self.servos(&Servos { targets: s.command.targets, positions: telemetry.positions, current_a: telemetry.current_a })
     }
 
-    /// Writes what is still buffered and closes the file.
+    /// Runs `log` unless an earlier one failed. A failure (a full disk) stops the recording, not
+    /// the run: it is kept, and [`Recorder::finish`] reports it after the run's own outputs.
+    pub fn keep(&mut self, log: impl FnOnce(&mut Self) -> Result<()>) {
+        if self.failed.is_none()
+            && let Err(e) = log(self)
+        {
+            self.failed = Some(e);
+        }
+    }
+
+    /// Writes what is still buffered and closes the file; the first failure kept, if any.
     pub fn finish(mut self) -> Result<()> {
+        if let Some(e) = self.failed.take() {
+            return Err(e);
+        }
         if self.logged_path < self.path.len() {
             self.log_path()?;
         }
@@ -179,18 +203,6 @@ impl Recorder {
 pub struct Recorded<'a> {
     pub env: &'a mut RobotEnv,
     pub recorder: &'a mut Recorder,
-    /// The recorder's first failure (a full disk): the run goes on, and it is reported at the end.
-    pub failed: Option<anyhow::Error>,
-}
-
-impl Recorded<'_> {
-    fn record(&mut self, step: Option<&Step>) {
-        if self.failed.is_none()
-            && let Err(e) = self.recorder.env(self.env, step)
-        {
-            self.failed = Some(e);
-        }
-    }
 }
 
 impl Environment for Recorded<'_> {
@@ -205,21 +217,18 @@ impl Environment for Recorded<'_> {
     }
     fn reset(&mut self, kind: EpisodeKind) -> Result<Vec<f32>> {
         let obs = self.env.reset(kind)?;
-        self.record(None);
         let text = match kind {
             EpisodeKind::Test { offset_rad } => format!("test episode: heading {:+.0}° from the yaw", offset_rad.to_degrees()),
             EpisodeKind::Train { .. } => "training episode".to_string(),
         };
-        if self.failed.is_none()
-            && let Err(e) = self.recorder.event(&text)
-        {
-            self.failed = Some(e);
-        }
+        let env = &*self.env;
+        self.recorder.keep(|r| r.env(env, None).and_then(|()| r.event(&text)));
         Ok(obs)
     }
     fn step(&mut self, action: &[f32]) -> Result<Step> {
         let step = self.env.step(action)?;
-        self.record(Some(&step));
+        let env = &*self.env;
+        self.recorder.keep(|r| r.env(env, Some(&step)));
         Ok(step)
     }
     fn heading_offset_rad(&self) -> Option<f64> {

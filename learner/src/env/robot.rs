@@ -218,6 +218,11 @@ impl RobotEnv {
     pub fn body(&self) -> Option<Vec<quaid_robot::BodyMesh>> {
         self.link.body()
     }
+
+    /// Every link's name and pose where the link knows the body ([`quaid_robot::Link::link_poses`]).
+    pub fn link_poses(&self) -> Option<Vec<(String, [f32; 3], [f32; 4])>> {
+        self.link.link_poses()
+    }
 }
 
 impl Environment for RobotEnv {

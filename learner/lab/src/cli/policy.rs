@@ -70,11 +70,10 @@ pub fn eval(args: EvalArgs) -> Result<()> {
     let (result, recorded) = match &args.rerun {
         Some(file) => {
             let mut recorder = quaid_lab::recording::Recorder::create(file, &format!("quaid eval {}", args.checkpoint.display()))?;
-            let mut env = quaid_lab::recording::Recorded { env: &mut env, recorder: &mut recorder, failed: None };
+            let mut env = quaid_lab::recording::Recorded { env: &mut env, recorder: &mut recorder };
             let result = quaid_learner::evaluate(&config, &mut env, &args.checkpoint, &offsets, args.episodes)?;
             // The figures are printed and written even if the recording failed.
-            let failed = env.failed.take();
-            (result, Some(failed.map_or_else(|| recorder.finish(), Err).map(|()| file)))
+            (result, Some(recorder.finish().map(|()| file)))
         }
         None => (quaid_learner::evaluate(&config, &mut env, &args.checkpoint, &offsets, args.episodes)?, None),
     };

@@ -40,21 +40,20 @@ pub fn sim(args: SimArgs) -> Result<()> {
     let mut recorder = args.rerun.as_deref().map(|f| quaid_lab::recording::Recorder::create(f, &format!("quaid sim --gait {}", clap::ValueEnum::to_possible_value(&args.gait).expect("no gait is skipped").get_name()))).transpose()?;
     #[cfg(not(feature = "rerun"))]
     anyhow::ensure!(args.rerun.is_none(), "{}", super::NO_RERUN);
-    let mut recording: Result<()> = Ok(());
     let mut rows = String::from("t_s,x_m,y_m,z_m,yaw_rad,tilt_rad\n");
     let summary = run_script(&mut twin, &script, args.duration, |s| {
         let t = s.truth;
         let [x, y, z] = t.position_m;
         rows.push_str(&format!("{:.3},{x},{y},{z},{},{}\n", t.time_s, t.yaw_rad, t.tilt_rad));
         #[cfg(feature = "rerun")]
-        if let (Some(r), Ok(())) = (recorder.as_mut(), &recording) {
-            recording = r.script_step(s);
+        if let Some(r) = recorder.as_mut() {
+            r.keep(|r| r.script_step(s));
         }
     });
     #[cfg(feature = "rerun")]
-    if let Some(r) = recorder {
-        recording = recording.and_then(|()| r.finish());
-    }
+    let recording = recorder.map_or(Ok(()), |r| r.finish());
+    #[cfg(not(feature = "rerun"))]
+    let recording: Result<()> = Ok(());
     if let Some(path) = &args.csv {
         std::fs::write(path, rows).with_context(|| format!("writing the trajectory to {}", path.display()))?;
     }

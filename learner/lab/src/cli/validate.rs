@@ -41,12 +41,9 @@ pub fn validate(args: ValidateArgs) -> Result<()> {
     };
     // A recording that fails (a full disk) stops recording; the validation goes on and is written.
     #[cfg(feature = "rerun")]
-    let mut failed: Option<anyhow::Error> = None;
-    #[cfg(feature = "rerun")]
     let mut record = |env: &quaid_learner::RobotEnv, step: Option<&quaid_learner::env::Step>, event: &str| -> Result<()> {
-        if let (Some(r), None) = (recorder.as_mut(), &failed) {
-            let done = r.env(env, step).and_then(|()| if event.is_empty() { Ok(()) } else { r.event(event) });
-            failed = done.err();
+        if let Some(r) = recorder.as_mut() {
+            r.keep(|r| r.env(env, step).and_then(|()| if event.is_empty() { Ok(()) } else { r.event(event) }));
         }
         Ok(())
     };
@@ -77,7 +74,7 @@ pub fn validate(args: ValidateArgs) -> Result<()> {
     println!("written: validation.json, trajectory.csv, trajectory.svg, trajectory.png in {}", out.display());
     #[cfg(feature = "rerun")]
     if let (Some(r), Some(file)) = (recorder, &args.rerun) {
-        failed.map_or_else(|| r.finish(), Err).context("the Rerun recording (everything else is written)")?;
+        r.finish().context("the Rerun recording (everything else is written)")?;
         println!("recorded: {} (open it with `rerun {}`)", file.display(), file.display());
     }
     #[cfg(feature = "render")]
