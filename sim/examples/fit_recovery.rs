@@ -3,7 +3,7 @@
 //! parameter against the truth, and the objective at the truth itself (what noise alone leaves).
 //!
 //!     cargo run --release -p quaid-sim --example fit_recovery -- [EVALS] [DIR | --noise-seed N]
-//!     cargo run --release -p quaid-sim --example fit_recovery -- EVALS --seeds 1,2,3 [--bootstrap B]
+//!     cargo run --release -p quaid-sim --example fit_recovery -- EVALS --seeds 1,2,3 [--bootstrap B] [--jitter-s S]
 //!
 //! The fixed perturbation: stall torque × 1.2, no-load speed × 0.85, body mass × 1.25, foot
 //! friction × 0.75, latency + 20 ms, its noise and jitter drawn with seed 99 (or N). With DIR
@@ -52,7 +52,12 @@ fn main() {
     let evals: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(700);
     // `--bootstrap B`: each fit checked by B resamples from the fitted twin, refitted.
     let bootstrap = args.iter().position(|a| a == "--bootstrap").and_then(|i| args.get(i + 1)?.parse().ok()).unwrap_or(0);
-    let config = TwinConfig::default();
+    // `--jitter-s S`: the PWM-phase jitter of the robot recorded and of the twin fitted (an
+    // ablation: 0 gives every command the same, known delay).
+    let mut config = TwinConfig::default();
+    if let Some(j) = args.iter().position(|a| a == "--jitter-s").and_then(|i| args.get(i + 1)?.parse().ok()) {
+        config.servo_link.jitter_s = j;
+    }
     let model = config.robot_model().unwrap();
     if args.get(2).map(String::as_str) == Some("--seeds") {
         for seed in args.get(3).map(String::as_str).unwrap_or("1,2,3").split(',').filter_map(|s| s.parse::<u64>().ok()) {
