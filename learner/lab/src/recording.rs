@@ -93,11 +93,11 @@ impl Recorder {
     }
 
     /// Where the link knows the body: its geometry the first time, its links' poses after.
-    fn body_of(&mut self, poses: Option<Vec<(String, [f32; 3], [f32; 4])>>, meshes: impl FnOnce() -> Option<Vec<BodyMesh>>) -> Result<()> {
+    fn body_of(&mut self, meshes: impl FnOnce() -> Option<Vec<BodyMesh>>, poses: impl FnOnce() -> Option<Vec<(String, [f32; 3], [f32; 4])>>) -> Result<()> {
         if !self.meshes {
             return meshes().map_or(Ok(()), |b| self.body(&b));
         }
-        self.links(poses.iter().flatten().map(|(l, p, q)| (l.as_str(), *p, *q)))
+        self.links(poses().iter().flatten().map(|(l, p, q)| (l.as_str(), *p, *q)))
     }
 
     /// The body's position on the ground (its path) and the commanded heading, radians.
@@ -155,7 +155,7 @@ impl Recorder {
     pub fn env(&mut self, env: &RobotEnv, step: Option<&Step>) -> Result<()> {
         let Some((xy, _, t_s)) = env.pose_now() else { return Ok(()) };
         self.at(t_s);
-        self.body_of(if self.meshes { env.link_poses() } else { None }, || env.body())?;
+        self.body_of(|| env.body(), || env.link_poses())?;
         self.pose(xy, Some(env.heading()))?;
         if let Some(s) = env.servos() {
             self.servos(&s)?;
@@ -170,7 +170,7 @@ impl Recorder {
     pub fn script_step(&mut self, s: &quaid_sim::report::ScriptStep) -> Result<()> {
         let telemetry = &s.output.telemetry;
         self.at(telemetry.t_us as f64 / 1e6);
-        self.body_of(Some(s.twin.link_poses()), || quaid_robot::Link::body(s.twin))?;
+        self.body_of(|| quaid_robot::Link::body(s.twin), || Some(s.twin.link_poses()))?;
         let [x, y, _] = s.truth.position_m;
         self.pose([f64::from(x), f64::from(y)], None)?;
         self.servos(&Servos { targets: s.command.targets, positions: telemetry.positions, current_a: telemetry.current_a })
