@@ -54,6 +54,9 @@ pub struct Telemetry {
     pub current_a: [f32; NUM_SERVOS],
     /// Sequence number of the last command the robot applied (0 before the first).
     pub last_cmd_seq: u64,
+    /// How long that command waited on the robot for the PWM frame that carried its pulses,
+    /// microseconds (a fraction where the clock resolves it); `None` (null or absent) when the robot does not time its PWM frames.
+    pub frame_wait_us: Option<f32>,
     /// On-board IMU reading, when the robot has one.
     pub imu: Option<ImuReading>,
     /// Forward time-of-flight range reading, when the robot has one.

@@ -3,7 +3,7 @@
 //! parameter against the truth, and the objective at the truth itself (what noise alone leaves).
 //!
 //!     cargo run --release -p quaid-sim --example fit_recovery -- [EVALS] [DIR | --noise-seed N]
-//!     cargo run --release -p quaid-sim --example fit_recovery -- EVALS --seeds 1,2,3 [--bootstrap B] [--jitter-s S]
+//!     cargo run --release -p quaid-sim --example fit_recovery -- EVALS --seeds 1,2,3 [--bootstrap B] [--jitter-s S] [--noise-off] [--per-window]
 //!
 //! The fixed perturbation: stall torque × 1.2, no-load speed × 0.85, body mass × 1.25, foot
 //! friction × 0.75, latency + 20 ms, its noise and jitter drawn with seed 99 (or N). With DIR
@@ -29,6 +29,13 @@ fn recover(config: &TwinConfig, model: &RobotModel, pc: &TwinConfig, pm: &RobotM
     let (w, p) = fitter.predict(&tx, false).unwrap();
     let e = quaid_sim::fit::problem::total(&w, &p);
     println!("at truth rms {:?} objective {:.3}", e.rms(), e.objective());
+    // `--per-window`: each window's objective at the truth (where the prediction is chaotic).
+    if std::env::args().any(|a| a == "--per-window") {
+        for (i, (w, p)) in w.iter().zip(&p).enumerate() {
+            let e = quaid_sim::fit::problem::total(&[*w], std::slice::from_ref(p));
+            println!("window {i} first row {} objective {:.3}", w.first_row, e.objective());
+        }
+    }
     let mut last = 0;
     let (mut report, x) = fitter.run(&mut |p| if p.evaluations >= last + 100 { last = p.evaluations; eprintln!("evals {} best {:.4} {:.0}s", p.evaluations, p.best, p.seconds) }).unwrap();
     if bootstrap > 0 {
@@ -43,6 +50,7 @@ fn recover(config: &TwinConfig, model: &RobotModel, pc: &TwinConfig, pm: &RobotM
         let truth = def.get(pc, pm);
         println!("{:24} nominal {:9.5} truth {:9.5} fitted {:9.5} ({:+6.1} %) se {:7.4} bootstrap {:7.4} identifiable {}", p.name, p.nominal, truth, p.fitted, 100.0 * (p.fitted / truth - 1.0), p.std_error, p.bootstrap_max_dev.unwrap_or(f64::NAN), p.identifiable);
     }
+    println!("frame waits reported for {} of {} commands", report.frame_waits_reported, report.commands);
     let ratio = report.before_error.objective / report.after_error.objective;
     println!("held-out before {:?}\nafter {:?}\nheld-out objective {:.2} -> {:.2} ({ratio:.1}x); fit {:.3} -> {:.3}; {} evals {:.0}s", report.before_error.rms, report.after_error.rms, report.before_error.objective, report.after_error.objective, report.fit_before, report.fit_after, report.evaluations, report.seconds);
 }
@@ -63,7 +71,12 @@ fn main() {
         for seed in args.get(3).map(String::as_str).unwrap_or("1,2,3").split(',').filter_map(|s| s.parse::<u64>().ok()) {
             let p = Perturbation::drawn(seed);
             println!("== seed {seed}: factors {:.3?}, latency +{:.1} ms", p.factors, p.extra_latency_s * 1e3);
-            let (pc, pm) = p.apply(&config, &model, 1000 + seed);
+            let (mut pc, pm) = p.apply(&config, &model, 1000 + seed);
+            // `--noise-off`: the robot recorded without measurement noise (an ablation: what the
+            // predictor's timing alone leaves at the truth).
+            if args.iter().any(|a| a == "--noise-off") {
+                pc = quaid_sim::fit::predict::predictor_config(&pc, pc.seed);
+            }
             recover(&config, &model, &pc, &pm, evals, bootstrap);
         }
         return;

@@ -86,6 +86,9 @@ struct PendingCommand {
     apply_at_s: f64,
     seq: u64,
     targets: [f32; NUM_SERVOS],
+    /// How long it waits for its PWM frame (the jitter's draw), seconds: what telemetry reports.
+    #[serde(default)]
+    frame_wait_s: f64,
 }
 
 /// Independent random streams, so that switching one model on does not change another's draws.
@@ -108,9 +111,9 @@ pub struct Twin {
     /// Per-servo trim error (the horn's true offset from the nominal calibration), radians.
     trim_error_rad: [f32; NUM_SERVOS],
     command_latency_s: f64,
-    /// The fit's predictor's fixed command delay ([`Twin::set_command_delay`]): not
+    /// The fit's predictor's frame wait for every command ([`Twin::set_frame_wait`]): not
     /// configuration, never in a snapshot.
-    command_delay_s: Option<f64>,
+    frame_wait_s: Option<f64>,
     imu: Option<Imu>,
     range: Option<RangeSensor>,
     stand_rad: [f32; NUM_SERVOS],
@@ -127,6 +130,9 @@ struct TwinState {
     pending: VecDeque<PendingCommand>,
     last_scheduled_s: f64,
     last_cmd_seq: u64,
+    /// The last applied command's frame wait, seconds (none before the first).
+    #[serde(default)]
+    last_frame_wait_s: Option<f64>,
     mocap: Mocap,
     streams: Streams,
     time_s: f64,
@@ -151,11 +157,11 @@ impl Twin {
         &self.model
     }
 
-    /// Every command takes effect exactly `delay_s` after it arrives (none: after the link's
-    /// latency and a draw of its jitter). What `quaid fit` predicts with
-    /// ([`crate::fit::predict::predict`]).
-    pub fn set_command_delay(&mut self, delay_s: Option<f64>) {
-        self.command_delay_s = delay_s;
+    /// The commands from now on wait `wait_s` for their PWM frame after the link's latency
+    /// (none: a draw of its jitter each). What `quaid fit` predicts with, a recording's own
+    /// waits where its telemetry reports them ([`crate::fit::predict::predict`]).
+    pub fn set_frame_wait(&mut self, wait_s: Option<f64>) {
+        self.frame_wait_s = wait_s;
     }
 
     /// Body height of the robot standing in its neutral pose with rigid servos, metres.

@@ -51,6 +51,7 @@ fn echo_robot(broker: &Broker, robot: &str, stop: Arc<AtomicBool>) -> std::threa
                 positions: cmd.targets,
                 current_a: [0.2; 8],
                 last_cmd_seq: cmd.seq,
+                frame_wait_us: None,
                 imu: None,
                 range: None,
             };

@@ -7,6 +7,7 @@ use std::time::Duration;
 use quaid_robot::excite::ExcitationConfig;
 use quaid_robot::recording::{Header, Recording, SegmentInfo};
 use quaid_robot::{Intervention, InterventionKind};
+use quaid_sim::fit::known::{self, Perturbation};
 use quaid_sim::fit::params::PARAMS;
 use quaid_sim::fit::{FitOptions, Fitter};
 use quaid_sim::{Twin, TwinConfig};
@@ -100,3 +101,33 @@ fn a_fit_moves_the_nominal_twin_towards_the_one_recorded() {
         assert!(p.fitted > p.nominal, "{} should grow: {p:?}", p.name);
     }
 }
+
+/// Issue 24's known answer: three perturbations drawn by seed (stall torque, no-load speed,
+/// body mass and foot friction ±10–30 %, latency +10–30 ms), recorded with the mocap and readback
+/// noise and the PWM jitter on, fitted back: every parameter the report calls identifiable within
+/// 10 % of the truth (latency within 5 ms), each of those five among them, and the held-out
+/// error at least 5× lower. The fit here is of those five, with a smaller budget than
+/// `quaid fit`'s (CI's time); the fit of all ten is `fit_recovery --seeds 1,2,3` (README).
+#[test]
+fn a_fit_recovers_drawn_perturbations_within_ten_percent() {
+    let config = TwinConfig::default();
+    let model = config.robot_model().unwrap();
+    let only: Vec<String> = known::PERTURBED.iter().chain(&["latency"]).map(|s| s.to_string()).collect();
+    for seed in 1..=3 {
+        let (pc, pm) = Perturbation::drawn(seed).apply(&config, &model, 1000 + seed);
+        let rec = known::record(&pc, &pm, &ExcitationConfig::default()).unwrap();
+        let fitter = Fitter::new(&rec, &config, &model, FitOptions { max_evals: RECOVERY_EVALS, only: only.clone(), ..FitOptions::default() }).unwrap();
+        let (report, _) = fitter.run(&mut |_| {}).unwrap();
+        let ratio = report.before_error.objective / report.after_error.objective;
+        assert!(ratio >= 5.0, "seed {seed}: held-out error only {ratio:.1}x lower: {report:?}");
+        for p in &report.params {
+            let truth = PARAMS.iter().find(|d| d.name == p.name).unwrap().get(&pc, &pm);
+            assert!(p.identifiable, "seed {seed}: {} not called identifiable: {p:?}", p.name);
+            let (off, within) = if p.name == "latency" { ((p.fitted - truth).abs(), 0.005) } else { ((p.fitted / truth - 1.0).abs(), 0.10) };
+            assert!(off <= within, "seed {seed}: {} fitted {:.5}, truth {truth:.5}", p.name, p.fitted);
+        }
+    }
+}
+
+/// The recovery test's budget per fit, in predictions.
+const RECOVERY_EVALS: usize = 400;

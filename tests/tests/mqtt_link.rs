@@ -178,6 +178,7 @@ fn the_trainer_drops_and_counts_telemetry_and_mocap_that_do_not_advance() {
         positions: [0.0; 8],
         current_a: [0.2; 8],
         last_cmd_seq: seq,
+        frame_wait_us: None,
         imu: None,
         range: None,
     };

@@ -93,6 +93,8 @@ pub struct Telemetry {
     pub positions: [f32; NUM_SERVOS],
     pub current_a: [f32; NUM_SERVOS],
     pub last_cmd_seq: u64,
+    /// How long that command waited for the PWM frame that carried it, µs (PROTOCOL.md).
+    pub frame_wait_us: Option<f32>,
     pub imu: Option<Imu>,
     pub range: Option<Range>,
 }
@@ -218,6 +220,10 @@ impl Telemetry {
         let mut w = Writer::new(buf);
         header(&mut w, self.seq, self.t_us).f32s("positions", &self.positions).f32s("current_a", &self.current_a);
         w.u64("last_cmd_seq", self.last_cmd_seq);
+        match self.frame_wait_us {
+            Some(us) => w.key("frame_wait_us").f32_value(us),
+            None => w.key("frame_wait_us").raw("null"),
+        };
         match &self.imu {
             Some(imu) => w.key("imu").raw("{").f32s("quat_wxyz", &imu.quat_wxyz).f32s("gyro_rad_s", &imu.gyro_rad_s).raw("}"),
             None => w.key("imu").raw("null"),
@@ -284,6 +290,7 @@ mod tests {
             positions: [x; NUM_SERVOS],
             current_a: [x; NUM_SERVOS],
             last_cmd_seq: c,
+            frame_wait_us: Some(x),
             imu: Some(Imu { quat_wxyz: [x; 4], gyro_rad_s: [x; 3] }),
             range: Some(Range { distance_m: Some(x) }),
         };
@@ -298,6 +305,7 @@ mod tests {
             positions: [0.01, -0.02, 0.0, 0.0, f32::NAN, 0.0, 0.0, 1.0],
             current_a: [0.21; NUM_SERVOS],
             last_cmd_seq: 42,
+            frame_wait_us: None,
             imu: None,
             range: Some(Range { distance_m: None }),
         };
@@ -305,7 +313,7 @@ mod tests {
         let text = core::str::from_utf8(t.encode(&mut buf).unwrap()).unwrap();
         assert_eq!(
             text,
-            r#"{"v":2,"seq":7,"t_us":350000,"positions":[0.01,-0.02,0.0,0.0,null,0.0,0.0,1.0],"current_a":[0.21,0.21,0.21,0.21,0.21,0.21,0.21,0.21],"last_cmd_seq":42,"imu":null,"range":{"distance_m":null}}"#
+            r#"{"v":2,"seq":7,"t_us":350000,"positions":[0.01,-0.02,0.0,0.0,null,0.0,0.0,1.0],"current_a":[0.21,0.21,0.21,0.21,0.21,0.21,0.21,0.21],"last_cmd_seq":42,"frame_wait_us":null,"imu":null,"range":{"distance_m":null}}"#
         );
     }
 }

@@ -18,6 +18,7 @@ use serde::Serialize;
 use crate::{RobotModel, SimError, TwinConfig};
 
 pub mod known;
+mod local;
 pub mod params;
 pub mod predict;
 pub mod problem;
@@ -33,8 +34,8 @@ pub const SPREAD_DRAWS: usize = 3;
 
 #[derive(Clone, Debug)]
 pub struct FitOptions {
-    /// The optimiser's budget, in predictions of the recording (each one or two replays of it:
-    /// [`predict::delay_steps`]).
+    /// The optimiser's budget, in predictions of the recording (each one replay of it where its
+    /// telemetry reports the frame waits, else one or two: [`predict::predict`]).
     pub max_evals: usize,
     /// Every this-many-th window is held out of the fit (and the errors reported on them).
     pub holdout_every: usize,
@@ -94,6 +95,10 @@ pub struct FitReport {
     pub seconds: f64,
     /// Resamples refitted by a bootstrap (0: none).
     pub bootstrap_draws: usize,
+    /// Commands replayed with the wait for their PWM frame the telemetry reported (0: a robot
+    /// that does not time its frames, predicted at the jitter's mean), and all commands.
+    pub frame_waits_reported: usize,
+    pub commands: usize,
 }
 
 /// A recording made ready to fit: its windows, the predictor twin, the parameters to fit.
@@ -101,6 +106,9 @@ pub struct Fitter {
     pub windows: Vec<Window>,
     /// The recording's commands, one per row (the predictor replays them all).
     commands: Vec<[f32; quaid_robot::NUM_SERVOS]>,
+    /// Each command's wait for its PWM frame, seconds, where the telemetry reports it (none:
+    /// a robot that does not time its frames; [`predict::predict`]).
+    waits: Option<Vec<predict::Logged>>,
     config: TwinConfig,
     model: RobotModel,
     /// Indices into PARAMS, and their nominal values.
@@ -108,6 +116,9 @@ pub struct Fitter {
     nominal: Vec<f64>,
     options: FitOptions,
 }
+
+/// Levenberg–Marquardt steps after CMA-ES ([`Fitter::polish`]): ≈ 22 replays each.
+const POLISH_STEPS: usize = 4;
 
 /// Progress of a fit, for the one who waits.
 pub struct Progress {
@@ -131,9 +142,10 @@ impl Fitter {
             (0..PARAMS.len()).filter(|&i| PARAMS[i].applies(config, model) && (options.only.is_empty() || options.only.iter().any(|n| n == PARAMS[i].name))).collect();
         let nominal = active.iter().map(|&i| PARAMS[i].get(config, model)).collect();
         let commands: Vec<_> = rec.rows.iter().map(|r| r.cmd.targets).collect();
+        let waits = frame_waits(rec);
         let predictor = predict::predictor_config(config, options.seed);
         predict::measure_spread(&mut windows, &commands, &predictor, model, SPREAD_DRAWS)?;
-        Ok(Self { windows, commands, config: predictor, model: model.clone(), active, nominal, options })
+        Ok(Self { windows, commands, waits, config: predictor, model: model.clone(), active, nominal, options })
     }
 
     /// The twin at optimiser coordinates `x` (one per active parameter; 0 = nominal).
@@ -152,7 +164,7 @@ impl Fitter {
     /// Predictions of the windows (the held-out ones, or the fitted ones) at `x`.
     pub fn predict(&self, x: &[f64], held_out: bool) -> Result<(Vec<&Window>, Vec<Vec<Measured>>), SimError> {
         let (config, model) = self.candidate(x);
-        let predicted = predict::predict(&self.windows, &self.commands, &config, &model)?;
+        let predicted = predict::predict(&self.windows, &self.commands, self.waits.as_deref(), &config, &model)?;
         Ok(self.windows.iter().zip(predicted).filter(|(w, _)| w.held_out == held_out).unzip())
     }
 
@@ -198,7 +210,29 @@ impl Fitter {
         let began = Instant::now();
         let n = self.active.len();
         let zero = vec![0.0; n];
-        let (best, evaluations) = self.minimise(&zero, 0.5, self.options.max_evals, began, progress)?;
+        // CMA-ES from the nominal twin with 3/5 of the replays, then again from its best with a
+        // third of the step: the first run's step has shrunk slowly along the valleys by the end
+        // (seeds 1 and 3 of `fit_recovery --seeds` stopped at twice and four times the truth's
+        // objective after 800 replays).
+        let first = self.options.max_evals * 3 / 5;
+        let mut lowest = f64::INFINITY;
+        let (best, mut evaluations) = self.minimise(&zero, 0.5, first, began, &mut |p| {
+            lowest = lowest.min(p.best);
+            progress(&Progress { best: lowest, ..*p })
+        })?;
+        let rest = self.options.max_evals.saturating_sub(evaluations);
+        let best = if rest > 0 {
+            let (refined, more) = self.minimise(&best, 0.15, rest, began, &mut |p| {
+                lowest = lowest.min(p.best);
+                progress(&Progress { evaluations: evaluations + p.evaluations, best: lowest, ..*p })
+            })?;
+            evaluations += more;
+            refined
+        } else {
+            best
+        };
+        let (best, polished) = self.polish(&best, POLISH_STEPS)?;
+        evaluations += polished;
         let sigma = self.standard_errors(&best)?;
         let params = (0..n)
             .map(|k| {
@@ -229,66 +263,37 @@ impl Fitter {
             evaluations,
             seconds: began.elapsed().as_secs_f64(),
             bootstrap_draws: 0,
+            frame_waits_reported: self.waits.iter().flatten().filter(|w| matches!(w, predict::Logged::Wait(_))).count(),
+            commands: self.commands.len(),
         };
         Ok((report, best))
     }
 
-    /// One standard error per coordinate at `x`, from the residuals' Jacobian by central
-    /// differences (a parameter that changes no residual has none: infinite).
-    fn standard_errors(&self, x: &[f64]) -> Result<Vec<f64>, SimError> {
-        const H: f64 = 0.1;
-        let n = x.len();
-        let residuals = |x: &[f64]| -> Result<Vec<f64>, SimError> {
-            let (windows, predicted) = self.predict(x, false)?;
-            let total = problem::total(&windows, &predicted);
-            Ok(problem::residuals(&windows, &predicted, &total))
-        };
-        let r0 = residuals(x)?;
-        let shifted: Vec<Result<(Vec<f64>, Vec<f64>), SimError>> = std::thread::scope(|s| {
-            let handles: Vec<_> = (0..n)
-                .map(|j| {
-                    let residuals = &residuals;
-                    s.spawn(move || {
-                        let mut up = x.to_vec();
-                        let mut down = x.to_vec();
-                        up[j] += H;
-                        down[j] -= H;
-                        Ok((residuals(&up)?, residuals(&down)?))
-                    })
-                })
-                .collect();
-            handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(SimError::Snapshot("a fit thread panicked".into())))).collect()
-        });
-        let mut jac = nalgebra::DMatrix::<f64>::zeros(r0.len(), n);
-        for (j, pair) in shifted.into_iter().enumerate() {
-            let (up, down) = pair?;
-            for k in 0..r0.len() {
-                jac[(k, j)] = (up[k] - down[k]) / (2.0 * H);
-            }
-        }
-        // Window-clustered (sandwich) covariance H⁻¹ (Σ_w g_w g_wᵀ) H⁻¹, g_w = J_wᵀ r_w: errors
-        // within a window are correlated in any way (the gait's contacts, the jitter's
-        // transients), windows are independent.
-        let informative: Vec<usize> = (0..n).filter(|&j| jac.column(j).norm() > 1e-9).collect();
-        let sub = jac.select_columns(&informative);
-        let mut meat = nalgebra::DMatrix::<f64>::zeros(informative.len(), informative.len());
-        let mut row = 0;
-        for w in self.selected(false) {
-            let len = w.rows.len().saturating_sub(problem::SETTLE_STEPS) * problem::RESIDUALS_PER_ROW;
-            let g = sub.rows(row, len).transpose() * nalgebra::DVector::from_column_slice(&r0[row..row + len]);
-            meat += &g * g.transpose();
-            row += len;
-        }
-        let mut out = vec![f64::INFINITY; n];
-        if let Some(inverse) = (sub.transpose() * &sub).try_inverse() {
-            let cov = &inverse * meat * &inverse;
-            for (k, &j) in informative.iter().enumerate() {
-                let s = cov[(k, k)].max(0.0).sqrt();
-                out[j] = if s.is_finite() { s } else { f64::INFINITY };
-            }
-        }
-        Ok(out)
+}
+
+/// Each row's command's timing ([`predict::Logged`]) from the first telemetry that
+/// acknowledges it (`last_cmd_seq` at or past its `seq`), with that telemetry's `frame_wait_us`
+/// where it names the command; none at all if no telemetry reports a wait.
+fn frame_waits(rec: &Recording) -> Option<Vec<predict::Logged>> {
+    if !rec.rows.iter().any(|r| r.telemetry.frame_wait_us.is_some()) {
+        return None;
     }
+    let mut r = 0;
+    let timing = rec.rows.iter().enumerate().map(|(k, row)| {
+        r = r.max(k);
+        while rec.rows.get(r).is_some_and(|t| t.telemetry.last_cmd_seq < row.cmd.seq) {
+            r += 1;
+        }
+        match rec.rows.get(r).map(|t| &t.telemetry) {
+            Some(t) if t.last_cmd_seq == row.cmd.seq => match t.frame_wait_us {
+                Some(us) if us.is_finite() && us >= 0.0 => predict::Logged::Wait(f64::from(us) * 1e-6),
+                _ => predict::Logged::Unknown,
+            },
+            Some(_) => predict::Logged::Superseded(r - k),
+            None => predict::Logged::Unknown,
+        }
+    });
+    Some(timing.collect())
 }
 
 impl Fitter {

@@ -1,6 +1,6 @@
 //! The fit's prediction of a recording: its commands replayed in the twin, carried from window
-//! to window, as the mean over the command timing's jitter; and how far the twin's own timing
-//! draws spread in each window.
+//! to window, with the robot's own command timing where its telemetry reports it (else as the
+//! mean over the timing's jitter); and how far the twin's own timing draws spread in each window.
 
 use quaid_robot::NUM_SERVOS;
 
@@ -22,6 +22,30 @@ pub fn predictor_config(config: &TwinConfig, seed: u64) -> TwinConfig {
     c
 }
 
+/// How a replay times its commands.
+#[derive(Clone, Copy)]
+enum Timing<'a> {
+    /// The twin's own draws of its jitter.
+    Drawn,
+    /// Every command acted on this long after it arrives, seconds.
+    Delay(f64),
+    /// Each command's timing as the recording's telemetry reports it ([`Logged`]).
+    Logged(&'a [Logged]),
+}
+
+/// When a recorded command reached the servos, as its telemetry tells.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Logged {
+    /// Its wait for the PWM frame after the link's latency, seconds (`frame_wait_us`).
+    Wait(f64),
+    /// Applied, and superseded, within the control period that began this many periods after
+    /// it was sent (no telemetry names it): replayed as that period begins, the earliest the
+    /// telemetry allows (where every command waits less than a period, when it was applied).
+    Superseded(usize),
+    /// Never acknowledged (the recording ended first): the jitter's mean.
+    Unknown,
+}
+
 /// Replays a recording's `commands` (one per row) in one twin of `config` and `model`, from the
 /// first window's start (put down there, as measured) to the end of the last: each window's
 /// prediction, in the order and units of [`Measured`], its pose relative to where the twin was
@@ -31,26 +55,37 @@ pub fn predictor_config(config: &TwinConfig, seed: u64) -> TwinConfig {
 /// (measured on a twin's recording at the true parameters, noise and jitter off, with the
 /// twin's own timing: the objective 0.85 put down per window, 0.03 carried on).
 ///
-/// The prediction is of the mean over the command timing's jitter: the weighted mean of one
-/// replay per delay of [`delay_steps`] (every command acted on after it), continuous in the
-/// latency (the weights are). Measured against the twin's own timing law applied at the mean
-/// delay within a physics step (the predictor before): the objective at the truth, at four
+/// Where the recording's telemetry reports each command's wait for its PWM frame (`waits`, one
+/// per command), one replay with those waits after the candidate's latency: the robot's own
+/// timing. Measured on seeds 1, 2, 3 of `fit_recovery --seeds`: the objective at the true
+/// parameters 1.75, 1.41, 0.61 with the mean timing below, 0.09, 0.28, 0.10 with the robot's
+/// (measurement noise off: 0.006, 0.24, 0.012; seed 2's is one chaotic gait bout); seed 1's
+/// superseded commands replayed at the mean wait instead of [`Logged::Superseded`]: 1.09.
+///
+/// Without them, the prediction is of the mean over the command timing's jitter: the weighted
+/// mean of one replay per delay of [`delay_steps`] (every command acted on after it), continuous
+/// in the latency (the weights are). Measured against the twin's own timing law applied at the
+/// mean delay within a physics step (the predictor before): the objective at the truth, at four
 /// latencies 2.5 ms apart, 1.1–2.6 and lowest at the truth, where that law's was 2.0–6.2 and
 /// lowest wherever the mean delay fell on a step (a saturated servo loop turns a command half a
 /// step in into most of a step's full torque); the twin's physics step split at the mean
 /// delay was worse still (3–8: rapier's contacts do not take a step of another length quietly).
 /// Every command on one delay is not quite the robot, whose commands each draw their own: on
-/// seed 2 of `fit_recovery --seeds` the mean of eight random-timing replays puts the truth at
-/// 0.91 and this predictor's fit at 1.03, this predictor 1.41 and 1.10. But two random-timing
-/// replays (the same draws for every candidate, the square of half their difference taken out
-/// as the error their mean makes) were worse fits than this one (seed 1: body mass −15 %
-/// against −9 %; seed 2: the fit's objective 0.62 against the truth's 0.96), too noisy a mean
-/// for a fit of ten parameters, and more draws cost more than the fit's time allows.
-pub fn predict(windows: &[Window], commands: &[[f32; NUM_SERVOS]], config: &TwinConfig, model: &RobotModel) -> Result<Vec<Vec<Measured>>, SimError> {
+/// seed 2 of `fit_recovery --seeds` the truth's objective 1.41 and the fit's 0.88, a bias that
+/// moves gear friction −13 % and body mass −11 %; two random-timing replays averaged were too
+/// noisy a mean for a fit of ten parameters, and more draws cost more than the fit's time allows.
+pub fn predict(windows: &[Window], commands: &[[f32; NUM_SERVOS]], waits: Option<&[Logged]>, config: &TwinConfig, model: &RobotModel) -> Result<Vec<Vec<Measured>>, SimError> {
+    if let Some(waits) = waits {
+        let mut out = replay(windows, commands, config, model, Timing::Logged(waits))?;
+        for rows in &mut out {
+            smooth(rows, SMOOTHING);
+        }
+        return Ok(out);
+    }
     let mut mean: Option<Vec<Vec<Measured>>> = None;
     let mut weight_so_far = 0.0;
     for (delay_s, w) in delay_steps(config) {
-        let replayed = replay(windows, commands, config, model, Some(delay_s))?;
+        let replayed = replay(windows, commands, config, model, Timing::Delay(delay_s))?;
         weight_so_far += w;
         let Some(mean) = &mut mean else {
             mean = Some(replayed);
@@ -97,13 +132,18 @@ pub fn delay_steps(config: &TwinConfig) -> Vec<(f64, f64)> {
     [(lo * dt, 1.0 - w), ((lo + 1.0) * dt, w)].into_iter().filter(|(_, w)| *w > 1e-9).collect()
 }
 
-/// One replay of the recording (see [`predict`]) with every command acted on `delay_s` after
-/// it arrives (none: after the twin's latency and a draw of its jitter); not yet smoothed.
-fn replay(windows: &[Window], commands: &[[f32; NUM_SERVOS]], config: &TwinConfig, model: &RobotModel, delay_s: Option<f64>) -> Result<Vec<Vec<Measured>>, SimError> {
+/// One replay of the recording (see [`predict`]) with its commands timed by `timing`; not yet
+/// smoothed.
+fn replay(windows: &[Window], commands: &[[f32; NUM_SERVOS]], config: &TwinConfig, model: &RobotModel, timing: Timing) -> Result<Vec<Vec<Measured>>, SimError> {
     let mut out: Vec<Vec<Measured>> = windows.iter().map(|w| Vec::with_capacity(w.rows.len())).collect();
     let Some(first) = windows.first() else { return Ok(out) };
     let mut twin = Twin::new(config.clone(), model.clone())?;
-    twin.set_command_delay(delay_s);
+    let latency_s = f64::from(config.servo_link.latency_s);
+    let mean_wait_s = f64::from(config.servo_link.jitter_s) / 2.0;
+    let period_s = f64::from(config.physics.control_period_s);
+    if let Timing::Delay(d) = timing {
+        twin.set_frame_wait(Some(d - latency_s));
+    }
     let [x, y, yaw] = first.start_xy_yaw;
     twin.put_down(x, y, yaw, first.start_joints_rad, first.start_targets)?;
     let calib = &model.config.joints;
@@ -119,6 +159,13 @@ fn replay(windows: &[Window], commands: &[[f32; NUM_SERVOS]], config: &TwinConfi
             // The twin's own mocap is noiseless: its pose relative to its first frame here.
             let t = twin.truth();
             (start, last_pose) = (pose6(t.position_m, t.quat_wxyz), None);
+        }
+        if let Timing::Logged(waits) = timing {
+            twin.set_frame_wait(Some(match waits.get(k).copied().unwrap_or(Logged::Unknown) {
+                Logged::Wait(w) => w,
+                Logged::Superseded(n) => n as f64 * period_s - latency_s,
+                Logged::Unknown => mean_wait_s,
+            }));
         }
         twin.command(&quaid_robot::ServoCommand { seq: k as u64 + 1, t_us: 0, targets: *targets })?;
         let step = twin.advance();
@@ -146,7 +193,7 @@ pub fn measure_spread(windows: &mut [Window], commands: &[[f32; NUM_SERVOS]], co
                 let mut c = config.clone();
                 c.seed = c.seed.wrapping_add(1 + j);
                 let windows = &*windows;
-                scope.spawn(move || replay(windows, commands, &c, model, None))
+                scope.spawn(move || replay(windows, commands, &c, model, Timing::Drawn))
             })
             .collect();
         handles.into_iter().map(|h| h.join().expect("a replay does not panic")).collect()

@@ -9,8 +9,8 @@ use super::{PendingCommand, ServoLoad, StepOutput, Twin};
 use crate::SimError;
 
 impl Twin {
-    /// The robot receives a servo command now. It takes effect after the link latency and the
-    /// PWM frame's jitter. A command with a non-finite or out-of-range target is rejected whole,
+    /// The robot receives a servo command now. It takes effect after the link latency and its
+    /// wait for the next PWM frame (a draw of the jitter), which telemetry reports. A command with a non-finite or out-of-range target is rejected whole,
     /// counted, and never reaches a servo.
     pub fn command(&mut self, cmd: &ServoCommand) -> Result<(), SimError> {
         if let Some((i, u)) = cmd.targets.iter().enumerate().find(|(_, u)| !(u.is_finite() && u.abs() <= 1.0)) {
@@ -20,15 +20,13 @@ impl Twin {
                 self.model.config.joints[i].name
             )));
         }
-        let c = &self.config.servo_link;
-        let due_s = match self.command_delay_s {
-            Some(delay) => self.state.time_s + delay,
-            None => self.state.time_s + self.command_latency_s + f64::from(c.jitter_s) * self.state.streams.command.random::<f64>(),
-        };
+        let jitter_s = f64::from(self.config.servo_link.jitter_s);
+        let frame_wait_s = self.frame_wait_s.unwrap_or_else(|| jitter_s * self.state.streams.command.random::<f64>());
+        let due_s = self.state.time_s + self.command_latency_s + frame_wait_s;
         // PWM frames go out in order: a command never overtakes the one before it.
         let apply_at_s = due_s.max(self.state.last_scheduled_s);
         self.state.last_scheduled_s = apply_at_s;
-        self.state.pending.push_back(PendingCommand { apply_at_s, seq: cmd.seq, targets: cmd.targets });
+        self.state.pending.push_back(PendingCommand { apply_at_s, seq: cmd.seq, targets: cmd.targets, frame_wait_s });
         Ok(())
     }
 
@@ -134,6 +132,10 @@ impl Twin {
             positions,
             current_a: current_sum.map(|c| c / substeps as f32),
             last_cmd_seq: self.state.last_cmd_seq,
+            // Clamped: the predictor's waits ([`Twin::set_frame_wait`]) may be below zero. In f32
+            // µs, to the nanosecond: a replay then acts where the twin did (rounded to whole µs,
+            // the fit's objective at the truth of seed 2, noise off, was 0.25 against 0.24).
+            frame_wait_us: self.state.last_frame_wait_s.map(|w| (w.max(0.0) * 1e6) as f32),
             imu,
             range,
         };
@@ -158,6 +160,7 @@ impl Twin {
         }
         let cmd = self.state.pending.pop_front()?;
         self.state.last_cmd_seq = cmd.seq;
+        self.state.last_frame_wait_s = Some(cmd.frame_wait_s);
         self.state.stats.commands_applied += 1;
         Some(cmd)
     }

@@ -146,6 +146,10 @@ fn write_training_file(config: &Option<PathBuf>, out: &Path, fitted: &quaid_sim:
 fn markdown(r: &FitReport, log: &Path, twin: &Path) -> String {
     let mut s = format!("# Fit of the twin to {}\n\n", log.display());
     s += &format!("{} windows fitted, {} held out; {} replays in {:.0} s. Fitted twin: {} (its robot beside it).\n\n", r.windows_fitted, r.windows_held_out, r.evaluations, r.seconds, twin.display());
+    s += &match r.frame_waits_reported {
+        0 => "Command timing: the robot's telemetry reports no PWM frame waits (`frame_wait_us`); each command predicted at the jitter's mean.\n\n".to_string(),
+        n => format!("Command timing: {n} of {} commands replayed with the PWM frame wait the robot reported (the rest, superseded within the control period they were applied in, at its start).\n\n", r.commands),
+    };
     s += "| parameter | nominal | fitted | ± (1 s.e.) | bootstrap: refits within | |\n|---|---|---|---|---|---|\n";
     let terms = |p: &quaid_sim::fit::FittedParam, v: f64| if !v.is_finite() { "∞".into() } else if p.relative { format!("{:.1} %", 100.0 * v) } else { format!("{:.4} {}", v, p.unit) };
     for p in &r.params {
