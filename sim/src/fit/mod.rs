@@ -47,7 +47,7 @@ pub struct FitOptions {
 
 impl Default for FitOptions {
     fn default() -> Self {
-        Self { max_evals: 700, holdout_every: 4, seed: 7, only: Vec::new() }
+        Self { max_evals: 1400, holdout_every: 4, seed: 7, only: Vec::new() }
     }
 }
 

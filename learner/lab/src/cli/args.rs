@@ -285,8 +285,9 @@ pub struct FitArgs {
     /// Output folder (default: fit-<recording's name> beside the recording).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// The optimiser's budget, in predictions of the recording (each one or two replays of it).
-    #[arg(long, default_value_t = 700)]
+    /// The optimiser's budget, in predictions of the recording (each one replay of it where the
+    /// telemetry reports the PWM frame waits, else one or two).
+    #[arg(long, default_value_t = 1400)]
     pub evals: usize,
     /// Fit only these parameters (comma-separated names, as the report lists them).
     #[arg(long, value_delimiter = ',')]
