@@ -131,3 +131,22 @@ fn a_fit_recovers_drawn_perturbations_within_ten_percent() {
 
 /// The recovery test's budget per fit, in predictions.
 const RECOVERY_EVALS: usize = 400;
+
+/// The robot's own timing replayed: a recording of seed 1's drawn perturbation with the noise
+/// off but the PWM jitter on (latency 25 ms: 18 % of its commands superseded within a period,
+/// named by no telemetry) is predicted at the true parameters to within what rounding leaves
+/// (measured 0.006; at the jitter's mean for the superseded commands, 1.09).
+#[test]
+fn the_predictor_replays_the_robots_frame_waits() {
+    let config = TwinConfig::default();
+    let model = config.robot_model().unwrap();
+    let (pc, pm) = Perturbation::drawn(1).apply(&config, &model, 1001);
+    let quiet = quaid_sim::fit::predict::predictor_config(&pc, pc.seed);
+    let rec = known::record(&quiet, &pm, &ExcitationConfig::default()).unwrap();
+    assert!(rec.rows.iter().all(|r| r.telemetry.frame_wait_us.is_some()));
+    let fitter = Fitter::new(&rec, &config, &model, FitOptions::default()).unwrap();
+    let truth: Vec<f64> = PARAMS.iter().map(|p| p.coordinate(p.get(&config, &model), p.get(&pc, &pm))).collect();
+    let (windows, predicted) = fitter.predict(&truth, false).unwrap();
+    let objective = quaid_sim::fit::problem::total(&windows, &predicted).objective();
+    assert!(objective < 0.05, "the objective at the truth {objective}");
+}
