@@ -106,8 +106,8 @@ pub struct Fitter {
     pub windows: Vec<Window>,
     /// The recording's commands, one per row (the predictor replays them all).
     commands: Vec<[f32; quaid_robot::NUM_SERVOS]>,
-    /// Each command's wait for its PWM frame, seconds, where the telemetry reports it (none:
-    /// a robot that does not time its frames; [`predict::predict`]).
+    /// Each command's timing as the telemetry reports it (none: a robot that does not time its
+    /// PWM frames; [`predict::predict`]).
     waits: Option<Vec<predict::Logged>>,
     config: TwinConfig,
     model: RobotModel,
@@ -214,23 +214,18 @@ impl Fitter {
         // third of the step: the first run's step has shrunk slowly along the valleys by the end
         // (seeds 1 and 3 of `fit_recovery --seeds` stopped at twice and four times the truth's
         // objective after 800 replays).
-        let first = self.options.max_evals * 3 / 5;
-        let mut lowest = f64::INFINITY;
-        let (best, mut evaluations) = self.minimise(&zero, 0.5, first, began, &mut |p| {
-            lowest = lowest.min(p.best);
-            progress(&Progress { best: lowest, ..*p })
-        })?;
-        let rest = self.options.max_evals.saturating_sub(evaluations);
-        let best = if rest > 0 {
-            let (refined, more) = self.minimise(&best, 0.15, rest, began, &mut |p| {
+        let (mut best, mut evaluations, mut lowest) = (zero.clone(), 0, f64::INFINITY);
+        for (sigma, until) in [(0.5, self.options.max_evals * 3 / 5), (0.15, self.options.max_evals)] {
+            let budget = until.saturating_sub(evaluations);
+            if budget == 0 {
+                continue;
+            }
+            let (found, more) = self.minimise(&best, sigma, budget, began, &mut |p| {
                 lowest = lowest.min(p.best);
                 progress(&Progress { evaluations: evaluations + p.evaluations, best: lowest, ..*p })
             })?;
-            evaluations += more;
-            refined
-        } else {
-            best
-        };
+            (best, evaluations) = (found, evaluations + more);
+        }
         let (best, polished) = self.polish(&best, POLISH_STEPS)?;
         evaluations += polished;
         let sigma = self.standard_errors(&best)?;

@@ -75,17 +75,14 @@ pub enum Logged {
 /// moves gear friction −13 % and body mass −11 %; two random-timing replays averaged were too
 /// noisy a mean for a fit of ten parameters, and more draws cost more than the fit's time allows.
 pub fn predict(windows: &[Window], commands: &[[f32; NUM_SERVOS]], waits: Option<&[Logged]>, config: &TwinConfig, model: &RobotModel) -> Result<Vec<Vec<Measured>>, SimError> {
-    if let Some(waits) = waits {
-        let mut out = replay(windows, commands, config, model, Timing::Logged(waits))?;
-        for rows in &mut out {
-            smooth(rows, SMOOTHING);
-        }
-        return Ok(out);
-    }
+    let timings: Vec<(Timing, f64)> = match waits {
+        Some(waits) => vec![(Timing::Logged(waits), 1.0)],
+        None => delay_steps(config).into_iter().map(|(delay_s, w)| (Timing::Delay(delay_s), w)).collect(),
+    };
     let mut mean: Option<Vec<Vec<Measured>>> = None;
     let mut weight_so_far = 0.0;
-    for (delay_s, w) in delay_steps(config) {
-        let replayed = replay(windows, commands, config, model, Timing::Delay(delay_s))?;
+    for (timing, w) in timings {
+        let replayed = replay(windows, commands, config, model, timing)?;
         weight_so_far += w;
         let Some(mean) = &mut mean else {
             mean = Some(replayed);
