@@ -57,6 +57,9 @@ pub struct Telemetry {
     /// How long that command waited on the robot for the PWM frame that carried its pulses,
     /// microseconds (a fraction where the clock resolves it); `None` (null or absent) when the robot does not time its PWM frames.
     pub frame_wait_us: Option<f32>,
+    /// The servos' supply voltage over the period, volts (the reference firmware's INA219 bus
+    /// voltage); `None` (null or absent) when the robot does not measure it.
+    pub supply_v: Option<f32>,
     /// On-board IMU reading, when the robot has one.
     pub imu: Option<ImuReading>,
     /// Forward time-of-flight range reading, when the robot has one.

@@ -218,7 +218,7 @@ mod tests {
         Row {
             segment,
             cmd: ServoCommand { seq, t_us: seq * 50_000, targets: [0.0; NUM_SERVOS] },
-            telemetry: Telemetry { seq, t_us: seq * 50_000, positions: [0.01; NUM_SERVOS], current_a: [0.1; NUM_SERVOS], last_cmd_seq: seq, frame_wait_us: None, imu: None, range: None },
+            telemetry: Telemetry { seq, t_us: seq * 50_000, positions: [0.01; NUM_SERVOS], current_a: [0.1; NUM_SERVOS], last_cmd_seq: seq, frame_wait_us: None, supply_v: None, imu: None, range: None },
             mocap: Some(MocapPose { seq, t_us: seq * 50_000, position_m: [0.0, 0.0, 0.1], quat_wxyz: [1.0, 0.0, 0.0, 0.0] }),
             events: Vec::new(),
         }

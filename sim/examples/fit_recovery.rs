@@ -3,7 +3,7 @@
 //! parameter against the truth, and the objective at the truth itself (what noise alone leaves).
 //!
 //!     cargo run --release -p quaid-sim --example fit_recovery -- [EVALS] [DIR | --noise-seed N]
-//!     cargo run --release -p quaid-sim --example fit_recovery -- EVALS --seeds 1,2,3 [--bootstrap B] [--jitter-s S] [--noise-off] [--per-window]
+//!     cargo run --release -p quaid-sim --example fit_recovery -- EVALS --seeds 1,2,3 [--bootstrap B] [--jitter-s S] [--noise-off] [--per-window] [--weighed] [--cma-seed N]
 //!
 //! The fixed perturbation: stall torque × 1.2, no-load speed × 0.85, body mass × 1.25, foot
 //! friction × 0.75, latency + 20 ms, its noise and jitter drawn with seed 99 (or N). With DIR
@@ -19,13 +19,17 @@ use quaid_sim::{RobotModel, TwinConfig};
 fn recover(config: &TwinConfig, model: &RobotModel, pc: &TwinConfig, pm: &RobotModel, evals: usize, bootstrap: usize) {
     let rec = known::record(pc, pm, &ExcitationConfig::default()).unwrap();
     println!("recorded {} rows, stopped {:?}", rec.rows.len(), rec.footer.as_ref().and_then(|f| f.stopped.clone()));
-    let fitter = Fitter::new(&rec, config, model, FitOptions { max_evals: evals, ..Default::default() }).unwrap();
+    // `--weighed`: the perturbed robot weighed (its body mass given, not fitted).
+    let weighed_kg = std::env::args().any(|a| a == "--weighed").then(|| pm.total_mass_kg());
+    // `--cma-seed N`: the optimiser's own draws (another start of the same fit).
+    let seed = std::env::args().skip_while(|a| a != "--cma-seed").nth(1).and_then(|s| s.parse().ok()).unwrap_or(FitOptions::default().seed);
+    let fitter = Fitter::new(&rec, config, model, FitOptions { max_evals: evals, weighed_kg, seed, ..Default::default() }).unwrap();
     let t1 = std::time::Instant::now();
     let (w, p) = fitter.predict(&vec![0.0; PARAMS.len()], false).unwrap();
     let e = quaid_sim::fit::problem::total(&w, &p);
     println!("{} windows; one prediction {:.3}s; nominal rms {:?} objective {:.3}", fitter.windows.len(), t1.elapsed().as_secs_f64(), e.rms(), e.objective());
     // The objective at the truth (what noise alone leaves).
-    let tx: Vec<f64> = PARAMS.iter().map(|p| p.coordinate(p.get(config, model), p.get(pc, pm))).collect();
+    let tx: Vec<f64> = PARAMS.iter().filter(|p| weighed_kg.is_none() || p.name != "body mass").map(|p| p.coordinate(p.get(config, model), p.get(pc, pm))).collect();
     let (w, p) = fitter.predict(&tx, false).unwrap();
     let e = quaid_sim::fit::problem::total(&w, &p);
     println!("at truth rms {:?} objective {:.3}", e.rms(), e.objective());
@@ -46,7 +50,8 @@ fn recover(config: &TwinConfig, model: &RobotModel, pc: &TwinConfig, pm: &RobotM
         }
         fitter.apply_bootstrap(&mut report, &x, &refits);
     }
-    for (p, def) in report.params.iter().zip(&PARAMS) {
+    for p in &report.params {
+        let def = PARAMS.iter().find(|d| d.name == p.name).unwrap();
         let truth = def.get(pc, pm);
         println!("{:24} nominal {:9.5} truth {:9.5} fitted {:9.5} ({:+6.1} %) se {:7.4} bootstrap {:7.4} identifiable {}", p.name, p.nominal, truth, p.fitted, 100.0 * (p.fitted / truth - 1.0), p.std_error, p.bootstrap_max_dev.unwrap_or(f64::NAN), p.identifiable);
     }

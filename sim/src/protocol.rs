@@ -40,6 +40,7 @@ pub fn core_telemetry(t: &Telemetry) -> quaid_core::Telemetry {
         current_a: t.current_a,
         last_cmd_seq: t.last_cmd_seq,
         frame_wait_us: t.frame_wait_us,
+        supply_v: t.supply_v,
         imu: t.imu.map(|i| quaid_core::Imu { quat_wxyz: i.quat_wxyz, gyro_rad_s: i.gyro_rad_s }),
         range: t.range.map(|r| quaid_core::Range { distance_m: r.distance_m }),
     }

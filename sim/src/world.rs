@@ -170,6 +170,11 @@ impl RobotModel {
         (link.inertial.mass.value, link.inertial.origin.xyz.0)
     }
 
+    /// The robot's mass, every link's summed (what a scale reads), kg.
+    pub fn total_mass_kg(&self) -> f64 {
+        self.urdf.links.iter().map(|l| l.inertial.mass.value).sum()
+    }
+
     /// The same robot with its body link's mass (inertia in proportion) and centre of mass
     /// replaced: what `quaid fit` fits. The mass budget is not checked again.
     pub fn with_body_inertial(&self, mass_kg: f64, com_m: [f64; 3]) -> Self {

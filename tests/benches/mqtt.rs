@@ -52,6 +52,7 @@ fn echo_robot(broker: &Broker, robot: &str, stop: Arc<AtomicBool>) -> std::threa
                 current_a: [0.2; 8],
                 last_cmd_seq: cmd.seq,
                 frame_wait_us: None,
+                supply_v: None,
                 imu: None,
                 range: None,
             };

@@ -188,6 +188,7 @@ fn status_telemetry_and_the_last_will_are_the_same_bytes_as_the_trainers_codec_w
             current_a: std::array::from_fn(|_| f(&mut rng)),
             last_cmd_seq: rng.next() >> 11,
             frame_wait_us: (i % 2 == 1).then(|| (rng.next() >> 40) as f32 / 7.0),
+            supply_v: (i % 3 == 1).then(|| f(&mut rng)),
             imu: (i % 2 == 0).then(|| ImuReading { quat_wxyz: std::array::from_fn(|_| f(&mut rng)), gyro_rad_s: std::array::from_fn(|_| f(&mut rng)) }),
             range: (i % 3 != 0).then(|| RangeReading { distance_m: (i % 4 != 0).then(|| f(&mut rng)) }),
         };

@@ -99,38 +99,63 @@ fn a_fit_moves_the_nominal_twin_towards_the_one_recorded() {
     assert!(report.after_error.objective < report.before_error.objective, "held out: {report:?}");
     for p in &report.params {
         assert!(p.fitted > p.nominal, "{} should grow: {p:?}", p.name);
+        // Not weighed: the two trade along the force-scale valley.
+        assert!(!p.identifiable && p.why_not.as_deref().is_some_and(|w| w.contains("weigh the robot")), "{p:?}");
     }
+}
+
+/// A weighed robot: its body's mass is the weight less the URDF's other links, not fitted, and
+/// the fitted twin has it; a weight below the other links' is refused by name.
+#[test]
+fn a_weighed_robot_gives_the_fit_its_body_mass() {
+    let config = TwinConfig::default();
+    let model = config.robot_model().unwrap();
+    let (bytes, _) = record(&config, &[("body mass", 1.2)], &short_script());
+    let rec = Recording::parse(&bytes[..], "mem").unwrap();
+    let body = 1.2 * model.body_inertial().0;
+    let kg = model.total_mass_kg() - model.body_inertial().0 + body;
+    let options = FitOptions { max_evals: 20, holdout_every: 3, weighed_kg: Some(kg), ..FitOptions::default() };
+    let fitter = Fitter::new(&rec, &config, &model, FitOptions { only: vec!["stall torque".into(), "body mass".into()], ..options.clone() }).unwrap();
+    let (report, x) = fitter.run(&mut |_| {}).unwrap();
+    let names: Vec<&str> = report.params.iter().map(|p| p.name.as_str()).collect();
+    assert_eq!(names, ["stall torque"], "a weighed body mass is not fitted");
+    let (weighed, given) = report.weighed.expect("the report says it was weighed");
+    assert!((weighed - kg).abs() < 1e-12 && (given - body).abs() < 1e-9, "{:?} against {body}", report.weighed);
+    let (_, fitted) = fitter.fitted_twin(&x, &config);
+    assert!((fitted.body_inertial().0 - body).abs() < 1e-9 && (fitted.total_mass_kg() - kg).abs() < 1e-9);
+    let too_light = model.total_mass_kg() - model.body_inertial().0;
+    let Err(e) = Fitter::new(&rec, &config, &model, FitOptions { weighed_kg: Some(too_light), ..options }) else { panic!("a robot lighter than its legs was accepted") };
+    assert!(e.to_string().contains("weighed mass"), "{e}");
 }
 
 /// Issue 24's known answer: three perturbations drawn by seed (stall torque, no-load speed,
 /// body mass and foot friction ±10–30 %, latency +10–30 ms), recorded with the mocap and readback
-/// noise and the PWM jitter on, fitted back: every parameter the report calls identifiable within
-/// 10 % of the truth (latency within 5 ms), each of those five among them, and the held-out
-/// error at least 5× lower. The fit here is of those five, with a smaller budget than
-/// `quaid fit`'s (CI's time); the fit of all ten is `fit_recovery --seeds 1,2,3` (README).
+/// noise and the PWM jitter on, each robot weighed (`--weighed-kg`: its body mass given), the
+/// other nine parameters fitted: every one the report calls identifiable within 10 % of the
+/// truth (latency and centre of mass within 5 ms and 5 mm), the perturbed ones among them, and
+/// the held-out error at least 5× lower.
 #[test]
 fn a_fit_recovers_drawn_perturbations_within_ten_percent() {
     let config = TwinConfig::default();
     let model = config.robot_model().unwrap();
-    let only: Vec<String> = known::PERTURBED.iter().chain(&["latency"]).map(|s| s.to_string()).collect();
     for seed in 1..=3 {
         let (pc, pm) = Perturbation::drawn(seed).apply(&config, &model, 1000 + seed);
         let rec = known::record(&pc, &pm, &ExcitationConfig::default()).unwrap();
-        let fitter = Fitter::new(&rec, &config, &model, FitOptions { max_evals: RECOVERY_EVALS, only: only.clone(), ..FitOptions::default() }).unwrap();
-        let (report, _) = fitter.run(&mut |_| {}).unwrap();
+        // `quaid fit`'s default budget: 1,400 predictions (≈ 6.5 min each on 2 cores).
+        let options = FitOptions { weighed_kg: Some(pm.total_mass_kg()), ..FitOptions::default() };
+        let (report, _) = Fitter::new(&rec, &config, &model, options).unwrap().run(&mut |_| {}).unwrap();
         let ratio = report.before_error.objective / report.after_error.objective;
         assert!(ratio >= 5.0, "seed {seed}: held-out error only {ratio:.1}x lower: {report:?}");
         for p in &report.params {
-            let truth = PARAMS.iter().find(|d| d.name == p.name).unwrap().get(&pc, &pm);
-            assert!(p.identifiable, "seed {seed}: {} not called identifiable: {p:?}", p.name);
-            let (off, within) = if p.name == "latency" { ((p.fitted - truth).abs(), 0.005) } else { ((p.fitted / truth - 1.0).abs(), 0.10) };
-            assert!(off <= within, "seed {seed}: {} fitted {:.5}, truth {truth:.5}", p.name, p.fitted);
+            let def = PARAMS.iter().find(|d| d.name == p.name).unwrap();
+            let truth = def.get(&pc, &pm);
+            let must = known::PERTURBED.contains(&p.name.as_str()) || p.name == "latency";
+            assert!(p.identifiable || !must, "seed {seed}: {} not called identifiable: {p:?}", p.name);
+            let (off, within) = if p.relative { ((p.fitted / truth - 1.0).abs(), 0.10) } else { ((p.fitted - truth).abs(), def.resolution) };
+            assert!(!p.identifiable || off <= within, "seed {seed}: {} fitted {:.5}, truth {truth:.5}", p.name, p.fitted);
         }
     }
 }
-
-/// The recovery test's budget per fit, in predictions.
-const RECOVERY_EVALS: usize = 400;
 
 /// The robot's own timing replayed: a recording of seed 1's drawn perturbation with the noise
 /// off but the PWM jitter on (latency 25 ms: 18 % of its commands superseded within a period,

@@ -179,6 +179,7 @@ fn the_trainer_drops_and_counts_telemetry_and_mocap_that_do_not_advance() {
         current_a: [0.2; 8],
         last_cmd_seq: seq,
         frame_wait_us: None,
+        supply_v: None,
         imu: None,
         range: None,
     };

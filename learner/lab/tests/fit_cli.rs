@@ -43,6 +43,8 @@ fn record_then_fit_writes_a_twin_that_runs() {
     std::fs::write(dir.join("not.jsonl"), "{\"seq\": 1}\n").unwrap();
     let bad = quaid(&dir, &["fit", "--log", "not.jsonl"]);
     assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("not.jsonl: not a quaid recording"), "{}", String::from_utf8_lossy(&bad.stderr));
+    let light = quaid(&dir, &["fit", "--log", "robot.jsonl", "--weighed-kg", "0.1"]);
+    assert!(!light.status.success() && String::from_utf8_lossy(&light.stderr).contains("weighed mass"), "{}", String::from_utf8_lossy(&light.stderr));
     let unknown = quaid(&dir, &["fit", "--log", "robot.jsonl", "--only", "wheel size"]);
     assert!(String::from_utf8_lossy(&unknown.stderr).contains("`wheel size`"), "{}", String::from_utf8_lossy(&unknown.stderr));
     let _ = std::fs::remove_dir_all(&dir);

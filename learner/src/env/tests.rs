@@ -31,7 +31,7 @@ impl Link for FakeLink {
         let k = self.sent.len();
         self.x += self.dx;
         let seq = k as u64;
-        let telemetry = Telemetry { seq, t_us: seq * 50_000, positions: [0.0; 8], current_a: [self.current; 8], last_cmd_seq: seq, frame_wait_us: None, imu: None, range: None };
+        let telemetry = Telemetry { seq, t_us: seq * 50_000, positions: [0.0; 8], current_a: [self.current; 8], last_cmd_seq: seq, frame_wait_us: None, supply_v: None, imu: None, range: None };
         let mut frame = MocapPose { seq, t_us: seq * 50_000, position_m: [self.x, 0.0, 0.14], quat_wxyz: [1.0, 0.0, 0.0, 0.0] };
         if self.poison_at == Some(k) {
             frame.position_m[0] = f32::NAN;

@@ -309,10 +309,10 @@ impl Device {
     }
 
     /// The next telemetry sample from what the robot measured (its `seq` counts from 1; it
-    /// acknowledges the last applied command). Its `frame_wait_us` is none: set it where the
-    /// robot times its PWM frames (PROTOCOL.md, "Telemetry").
+    /// acknowledges the last applied command). Its `frame_wait_us` and `supply_v` are none: set
+    /// them where the robot times its PWM frames and measures its supply (PROTOCOL.md, "Telemetry").
     pub fn next_telemetry(&mut self, now_us: u64, positions: [f32; NUM_SERVOS], current_a: [f32; NUM_SERVOS], imu: Option<Imu>, range: Option<Range>) -> Telemetry {
         self.telemetry_seq += 1;
-        Telemetry { seq: self.telemetry_seq, t_us: now_us, positions, current_a, last_cmd_seq: self.last_cmd_seq(), frame_wait_us: None, imu, range }
+        Telemetry { seq: self.telemetry_seq, t_us: now_us, positions, current_a, last_cmd_seq: self.last_cmd_seq(), frame_wait_us: None, supply_v: None, imu, range }
     }
 }

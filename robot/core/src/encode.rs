@@ -95,6 +95,8 @@ pub struct Telemetry {
     pub last_cmd_seq: u64,
     /// How long that command waited for the PWM frame that carried it, µs (PROTOCOL.md).
     pub frame_wait_us: Option<f32>,
+    /// The servos' supply voltage, volts (PROTOCOL.md).
+    pub supply_v: Option<f32>,
     pub imu: Option<Imu>,
     pub range: Option<Range>,
 }
@@ -224,6 +226,10 @@ impl Telemetry {
             Some(us) => w.key("frame_wait_us").f32_value(us),
             None => w.key("frame_wait_us").raw("null"),
         };
+        match self.supply_v {
+            Some(v) => w.key("supply_v").f32_value(v),
+            None => w.key("supply_v").raw("null"),
+        };
         match &self.imu {
             Some(imu) => w.key("imu").raw("{").f32s("quat_wxyz", &imu.quat_wxyz).f32s("gyro_rad_s", &imu.gyro_rad_s).raw("}"),
             None => w.key("imu").raw("null"),
@@ -291,6 +297,7 @@ mod tests {
             current_a: [x; NUM_SERVOS],
             last_cmd_seq: c,
             frame_wait_us: Some(x),
+            supply_v: Some(x),
             imu: Some(Imu { quat_wxyz: [x; 4], gyro_rad_s: [x; 3] }),
             range: Some(Range { distance_m: Some(x) }),
         };
@@ -306,6 +313,7 @@ mod tests {
             current_a: [0.21; NUM_SERVOS],
             last_cmd_seq: 42,
             frame_wait_us: None,
+            supply_v: Some(6.012),
             imu: None,
             range: Some(Range { distance_m: None }),
         };
@@ -313,7 +321,7 @@ mod tests {
         let text = core::str::from_utf8(t.encode(&mut buf).unwrap()).unwrap();
         assert_eq!(
             text,
-            r#"{"v":2,"seq":7,"t_us":350000,"positions":[0.01,-0.02,0.0,0.0,null,0.0,0.0,1.0],"current_a":[0.21,0.21,0.21,0.21,0.21,0.21,0.21,0.21],"last_cmd_seq":42,"frame_wait_us":null,"imu":null,"range":{"distance_m":null}}"#
+            r#"{"v":2,"seq":7,"t_us":350000,"positions":[0.01,-0.02,0.0,0.0,null,0.0,0.0,1.0],"current_a":[0.21,0.21,0.21,0.21,0.21,0.21,0.21,0.21],"last_cmd_seq":42,"frame_wait_us":null,"supply_v":6.012,"imu":null,"range":{"distance_m":null}}"#
         );
     }
 }

@@ -121,11 +121,14 @@ impl Handler {
 
     /// The next telemetry payload. The robot measures one current, the servos' shared supply:
     /// each servo's entry is an eighth of it. Its hobby servos have no position feedback:
-    /// `positions` are the targets they are driven to (robot/firmware/README.md says so).
-    pub fn telemetry<'b>(&mut self, now_us: u64, supply_current_a: f32, buf: &'b mut [u8]) -> Result<&'b [u8], BufferTooSmall> {
+    /// `positions` are the targets they are driven to (robot/firmware/README.md says so). The
+    /// supply's voltage (`None`: not read) goes out as `supply_v`.
+    pub fn telemetry<'b>(&mut self, now_us: u64, supply_current_a: f32, supply_v: Option<f32>, buf: &'b mut [u8]) -> Result<&'b [u8], BufferTooSmall> {
         let per_servo = if supply_current_a.is_finite() { supply_current_a / NUM_SERVOS as f32 } else { 0.0 };
         let positions = self.targets();
-        self.device.next_telemetry(now_us, positions, [per_servo; NUM_SERVOS], None, None).encode(buf)
+        let mut telemetry = self.device.next_telemetry(now_us, positions, [per_servo; NUM_SERVOS], None, None);
+        telemetry.supply_v = supply_v.filter(|v| v.is_finite());
+        telemetry.encode(buf)
     }
 
     /// The core, for its counters.

@@ -85,7 +85,8 @@ const fn us_len() -> usize {
     quaid_core::NUM_SERVOS
 }
 
-/// The servos' supply current from the INA219's shunt voltage.
+/// The servos' supply current from the INA219's shunt voltage, and their voltage from its bus
+/// voltage (4 mV steps).
 pub struct Supply {
     ina: ina219::SyncIna219<Dev, ina219::calibration::UnCalibrated>,
     shunt_ohm: f32,
@@ -102,5 +103,10 @@ impl Supply {
     pub fn current_a(&mut self) -> Option<f32> {
         let uv = self.ina.shunt_voltage().ok()?.shunt_voltage_uv();
         Some(uv as f32 * 1e-6 / self.shunt_ohm)
+    }
+
+    /// The servos' supply voltage (the shunt's load side), volts (`None`: the sensor did not answer).
+    pub fn voltage_v(&mut self) -> Option<f32> {
+        Some(f32::from(self.ina.bus_voltage().ok()?.voltage_mv()) * 1e-3)
     }
 }

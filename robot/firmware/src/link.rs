@@ -189,8 +189,8 @@ async fn session<'a, 'c, 's>(
             }
             Either3::Second(()) => {
                 let payload = shared.lock(|s| {
-                    let current = s.supply_current_a;
-                    s.handler.telemetry(now_us(), current, &mut buf).map(|b| b.len())
+                    let (current, volts) = (s.supply_current_a, s.supply_v);
+                    s.handler.telemetry(now_us(), current, volts, &mut buf).map(|b| b.len())
                 });
                 if let Ok(n) = payload {
                     client.publish(&PublicationOptions::new(TopicReference::Name(telemetry.as_borrowed())), Bytes::from(&buf[..n])).await.map_err(|_| "publish telemetry")?;

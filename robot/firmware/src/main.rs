@@ -57,10 +57,11 @@ const MQTT_PORT: &str = match option_env!("QUAID_MQTT_PORT") {
 /// The hardware watchdog resets the chip if the control loop stalls this long.
 const HARDWARE_WATCHDOG_MS: u64 = 2_000;
 
-/// What the tasks share: the handler (the core) and the latest supply current.
+/// What the tasks share: the handler (the core) and the latest supply current and voltage.
 pub struct State {
     pub handler: Handler,
     pub supply_current_a: f32,
+    pub supply_v: Option<f32>,
     pub force_status: bool,
 }
 
@@ -117,6 +118,7 @@ async fn main(spawner: Spawner) -> ! {
             state: Mutex::new(RefCell::new(State {
                 handler: Handler::new(ROBOT_ID, calibration::DEVICE, calibration::SERVOS),
                 supply_current_a: 0.0,
+                supply_v: None,
                 force_status: false,
             })),
             changed: Signal::new(),
@@ -150,7 +152,7 @@ async fn main(spawner: Spawner) -> ! {
 }
 
 /// The control loop: the command watchdog on time, the servos written as soon as something was
-/// applied, the supply current read once per period, the hardware watchdog fed.
+/// applied, the supply current and voltage read once per period, the hardware watchdog fed.
 async fn control<TG: esp_hal::timer::timg::TimerGroupInstance>(
     shared: &'static Shared,
     servos: &mut hw::Servos,
@@ -176,7 +178,8 @@ async fn control<TG: esp_hal::timer::timg::TimerGroupInstance>(
         }
         if Instant::now() >= next_sample {
             let current = supply.as_mut().and_then(hw::Supply::current_a).unwrap_or(0.0);
-            shared.lock(|s| s.supply_current_a = current);
+            let volts = supply.as_mut().and_then(hw::Supply::voltage_v);
+            shared.lock(|s| (s.supply_current_a, s.supply_v) = (current, volts));
             next_sample += period;
             if next_sample < Instant::now() {
                 next_sample = Instant::now() + period;

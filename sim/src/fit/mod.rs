@@ -6,7 +6,9 @@
 //! Each parameter's uncertainty is the Gauss–Newton estimate at the optimum, clustered by window
 //! (the residuals' Jacobian by central differences; errors within a window may be correlated); a
 //! parameter the recording pins to within its `resolution` (two standard errors) is called
-//! identifiable, any other "not identifiable from this recording". The estimate is local and
+//! identifiable, any other "not identifiable from this recording" — and, while body mass is
+//! fitted, none of [`params::FORCE_SCALE`] (a valley the standard error does not see; weighing
+//! the robot, [`FitOptions::weighed_kg`], removes it). The estimate is local and
 //! sees no bias: a predictor that differs from the robot can pin a wrong value (measured on a
 //! known answer: README "Bringing up your robot").
 
@@ -43,11 +45,15 @@ pub struct FitOptions {
     pub seed: u64,
     /// Parameters to fit, by name (empty: every one the robot has).
     pub only: Vec<String>,
+    /// The robot weighed, kg: the body's mass is this less the other links' (the URDF's), and
+    /// not fitted. Body mass, stall torque, loop gain and gear friction scaled alike change the
+    /// recording little (README, "Bringing up your robot"): the weight pins that scale.
+    pub weighed_kg: Option<f64>,
 }
 
 impl Default for FitOptions {
     fn default() -> Self {
-        Self { max_evals: 1400, holdout_every: 4, seed: 7, only: Vec::new() }
+        Self { max_evals: 1400, holdout_every: 4, seed: 7, only: Vec::new(), weighed_kg: None }
     }
 }
 
@@ -65,9 +71,12 @@ pub struct FittedParam {
     /// in `std_error`'s terms.
     pub bootstrap_max_dev: Option<f64>,
     pub identifiable: bool,
+    /// Why it is not identifiable when its standard error alone would say it is.
+    pub why_not: Option<String>,
 }
 
-/// Errors per signal (RMS, in each signal's unit) and the objective they make.
+/// Errors per signal (RMS, in each signal's unit; the signals the recording has) and the
+/// objective they make.
 #[derive(Clone, Debug, Serialize)]
 pub struct SignalErrors {
     pub rms: Vec<(String, String, f64)>,
@@ -76,7 +85,8 @@ pub struct SignalErrors {
 
 impl SignalErrors {
     fn of(e: &ErrorSums) -> Self {
-        Self { rms: SIGNALS.iter().zip(e.rms()).map(|((n, u, _), r)| (n.to_string(), u.to_string(), r)).collect(), objective: e.objective() }
+        let rms = SIGNALS.iter().zip(e.rms()).zip(e.count).filter(|&(_, n)| n > 0);
+        Self { rms: rms.map(|(((n, u, _), r), _)| (n.to_string(), u.to_string(), r)).collect(), objective: e.objective() }
     }
 }
 
@@ -99,6 +109,8 @@ pub struct FitReport {
     /// that does not time its frames, predicted at the jitter's mean), and all commands.
     pub frame_waits_reported: usize,
     pub commands: usize,
+    /// The robot's weighed mass and the body's mass it gave, kg ([`FitOptions::weighed_kg`]).
+    pub weighed: Option<(f64, f64)>,
 }
 
 /// A recording made ready to fit: its windows, the predictor twin, the parameters to fit.
@@ -131,6 +143,7 @@ impl Fitter {
     /// Checks the recording against the twin of `config` and `model` (nominal) and cuts it
     /// into windows.
     pub fn new(rec: &Recording, config: &TwinConfig, model: &RobotModel, options: FitOptions) -> Result<Self, SimError> {
+        let model = &weighed(model, options.weighed_kg)?;
         let mut windows = problem::windows(rec, config, model, options.holdout_every)?;
         for name in &options.only {
             if !PARAMS.iter().any(|p| p.name == name) {
@@ -138,8 +151,9 @@ impl Fitter {
                 return Err(SimError::OutOfRange { field: "fit parameter".into(), value: format!("`{name}`"), expected: format!("one of: {}", known.join(", ")) });
             }
         }
-        let active: Vec<usize> =
-            (0..PARAMS.len()).filter(|&i| PARAMS[i].applies(config, model) && (options.only.is_empty() || options.only.iter().any(|n| n == PARAMS[i].name))).collect();
+        // A weighed robot's body mass is not fitted.
+        let wanted = |p: &params::Param| (options.only.is_empty() || options.only.iter().any(|n| n == p.name)) && !(options.weighed_kg.is_some() && p.name == "body mass");
+        let active: Vec<usize> = (0..PARAMS.len()).filter(|&i| PARAMS[i].applies(config, model) && wanted(&PARAMS[i])).collect();
         let nominal = active.iter().map(|&i| PARAMS[i].get(config, model)).collect();
         let commands: Vec<_> = rec.rows.iter().map(|r| r.cmd.targets).collect();
         let waits = frame_waits(rec);
@@ -178,12 +192,24 @@ impl Fitter {
         self.errors(x, false).map_or(1e6, |e| e.objective()).min(1e6)
     }
 
+    /// Whether the body's mass is among the parameters fitted (the robot not weighed).
+    pub fn fits_body_mass(&self) -> bool {
+        self.active.iter().any(|&i| PARAMS[i].name == "body mass")
+    }
+
     /// CMA-ES from `start` with step `sigma` over `evals` replays; the best point and the
     /// replays made. `start` itself stays the answer if nothing sampled beats it (CMA-ES samples
     /// around its mean and never the mean itself).
     fn minimise(&self, start: &[f64], sigma: f64, evals: usize, began: Instant, progress: &mut dyn FnMut(&Progress)) -> Result<(Vec<f64>, usize), SimError> {
         let objective = |x: &cmaes::DVector<f64>| self.objective(x.as_slice());
-        let mut cma = cmaes::CMAESOptions::new(start.to_vec(), sigma)
+        let mut options = cmaes::CMAESOptions::new(start.to_vec(), sigma);
+        // With the body mass fitted the objective has the force-scale valley and minima beside
+        // it: twice the default population (4 + ⌊3 ln n⌋) found seed 2's where the default
+        // stopped at 1.7–1.9× the truth's objective over three starts (README).
+        if self.fits_body_mass() {
+            options = options.population_size(2 * (4 + (3.0 * (start.len() as f64).ln()).floor() as usize));
+        }
+        let mut cma = options
             .max_function_evals(evals)
             .tol_fun(1e-4)
             .seed(self.options.seed)
@@ -229,11 +255,14 @@ impl Fitter {
         let (best, polished) = self.polish(&best, POLISH_STEPS)?;
         evaluations += polished;
         let sigma = self.standard_errors(&best)?;
+        let mass_fitted = self.fits_body_mass();
         let params = (0..n)
             .map(|k| {
                 let (i, nominal) = (self.active[k], self.nominal[k]);
                 let p = &PARAMS[i];
                 let std_error = p.error_of(sigma[k]);
+                let why_not = (mass_fitted && params::FORCE_SCALE.contains(&p.name))
+                    .then(|| "trades with body mass, stall torque, loop gain and gear friction along one valley: weigh the robot (`--weighed-kg`)".to_string());
                 FittedParam {
                     name: p.name.into(),
                     unit: p.unit.into(),
@@ -243,7 +272,8 @@ impl Fitter {
                     std_error,
                     relative: matches!(p.map, params::Map::Scale { .. }),
                     bootstrap_max_dev: None,
-                    identifiable: std_error.is_finite() && 2.0 * std_error <= p.resolution,
+                    identifiable: std_error.is_finite() && 2.0 * std_error <= p.resolution && why_not.is_none(),
+                    why_not,
                 }
             })
             .collect();
@@ -260,10 +290,26 @@ impl Fitter {
             bootstrap_draws: 0,
             frame_waits_reported: self.waits.iter().flatten().filter(|w| matches!(w, predict::Logged::Wait(_))).count(),
             commands: self.commands.len(),
+            weighed: self.options.weighed_kg.map(|kg| (kg, self.model.body_inertial().0)),
         };
         Ok((report, best))
     }
 
+}
+
+/// `model` with its body's mass from the robot weighed at `kg` (none: as it is).
+fn weighed(model: &RobotModel, kg: Option<f64>) -> Result<RobotModel, SimError> {
+    let Some(kg) = kg else { return Ok(model.clone()) };
+    let (body, com) = model.body_inertial();
+    let others = model.total_mass_kg() - body;
+    if !(kg.is_finite() && kg > others) {
+        return Err(SimError::OutOfRange {
+            field: "the robot's weighed mass".into(),
+            value: format!("{kg} kg"),
+            expected: format!("more than its other links' {others:.4} kg (the URDF's; the body is the rest)"),
+        });
+    }
+    Ok(model.with_body_inertial(kg - others, com))
 }
 
 /// Each row's command's timing ([`predict::Logged`]) from the first telemetry that

@@ -136,6 +136,14 @@ pub const PARAMS: [Param; 10] = [
     },
 ];
 
+/// Parameters that trade along one valley while the body's mass is fitted: a servo's current is
+/// its torque over its stall torque, so a robot with all four scaled alike sags, draws current
+/// and accelerates alike, only its legs' own (unscaled) mass telling them apart. Measured on
+/// drawn perturbations (README, "Bringing up your robot"): body mass came back −13 % and −15 %
+/// with standard errors of 0.4–0.7 %; with the robot weighed, the other three within 5.5 %. While
+/// body mass is fitted none of them is called identifiable.
+pub const FORCE_SCALE: [&str; 4] = ["body mass", "stall torque", "loop gain", "gear friction"];
+
 impl Param {
     pub fn get(&self, config: &TwinConfig, model: &RobotModel) -> f64 {
         (self.get)(config, model)

@@ -96,6 +96,9 @@ pub fn predict(windows: &[Window], commands: &[[f32; NUM_SERVOS]], waits: Option
                 mix(&mut m.joints_rad[i], r.joints_rad[i]);
                 mix(&mut m.current_a[i], r.current_a[i]);
             }
+            if let (Some(a), Some(b)) = (&mut m.supply_v, r.supply_v) {
+                mix(a, b);
+            }
             match (&mut m.pose, r.pose) {
                 (Some(a), Some(b)) => a.iter_mut().zip(b).for_each(|(a, b)| mix(a, b)),
                 (a @ None, b) => *a = b,
@@ -174,6 +177,7 @@ fn replay(windows: &[Window], commands: &[[f32; NUM_SERVOS]], config: &TwinConfi
                 targets: *targets,
                 joints_rad: std::array::from_fn(|i| crate::protocol::joint(&calib[i]).angle(step.telemetry.positions[i])),
                 current_a: step.telemetry.current_a,
+                supply_v: step.telemetry.supply_v,
                 pose: last_pose,
             });
         }
@@ -203,7 +207,7 @@ pub fn measure_spread(windows: &mut [Window], commands: &[[f32; NUM_SERVOS]], co
         let mut sums = ErrorSums::default();
         for a in 0..replays.len() {
             for b in a + 1..replays.len() {
-                let drawn = Window { rows: replays[a][k].clone(), spread: [0.0; 4], ..w.clone() };
+                let drawn = Window { rows: replays[a][k].clone(), spread: [0.0; super::problem::NUM_SIGNALS], ..w.clone() };
                 sums.add(&errors(&drawn, &replays[b][k]));
             }
         }

@@ -28,13 +28,18 @@ pub const MIN_RECORDING_S: f64 = 20.0;
 /// down afresh: 0.0044 rad, 0.021 A, 0.0030 m, 0.016 rad, mostly the jitter's and the gait's
 /// contacts' doing), so that each signal weighs about alike. With the twin carried from window
 /// to window and currents compared about their mean the errors at the truth are 0.0038 rad,
-/// 0.014 A, 0.0007 m and 0.005 rad (the body's pose now weighs less than the servos').
-pub const SIGNALS: [(&str, &str, f64); 4] = [
+/// 0.014 A, 0.0007 m and 0.005 rad (the body's pose now weighs less than the servos'). The
+/// supply voltage (where telemetry reports it) is compared about each window's mean like the
+/// currents: its variations are the supply resistance times the current's (measured at the
+/// truth of `fit_recovery --seeds 1,3`: 0.5 and 0.9 mV; the nominal twin 11 and 9 mV).
+pub const SIGNALS: [(&str, &str, f64); NUM_SIGNALS] = [
     ("joint position", "rad", 0.005),
     ("servo current", "A", 0.02),
     ("body position", "m", 0.003),
     ("body orientation", "rad", 0.015),
+    ("supply voltage", "V", 0.01),
 ];
+pub const NUM_SIGNALS: usize = 5;
 
 /// What was measured in one control period, in the units the errors are counted in.
 #[derive(Clone, Debug)]
@@ -43,6 +48,8 @@ pub struct Measured {
     /// Joint angles, radians.
     pub joints_rad: [f32; NUM_SERVOS],
     pub current_a: [f32; NUM_SERVOS],
+    /// The servos' supply voltage, volts; none where telemetry does not report it.
+    pub supply_v: Option<f32>,
     /// Body position and orientation (roll, pitch, yaw) relative to the window's start; none
     /// when mocap lost every frame of the period.
     pub pose: Option<[f32; 6]>,
@@ -62,32 +69,32 @@ pub struct Window {
     /// Per signal, how far the twin's own draws of the command timing spread in this window:
     /// half the mean square by which two draws differ (`fit::predict::measure_spread`; 0 until
     /// measured).
-    pub spread: [f64; 4],
+    pub spread: [f64; NUM_SIGNALS],
 }
 
 /// Squared errors summed per signal, with their counts; and weighted by each window's spread
 /// ([`weight`]), what the objective counts.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct ErrorSums {
-    pub sum_sq: [f64; 4],
-    pub weighted_sq: [f64; 4],
-    pub count: [usize; 4],
+    pub sum_sq: [f64; NUM_SIGNALS],
+    pub weighted_sq: [f64; NUM_SIGNALS],
+    pub count: [usize; NUM_SIGNALS],
 }
 
 impl ErrorSums {
     /// Root mean square per signal, in its unit.
-    pub fn rms(&self) -> [f64; 4] {
+    pub fn rms(&self) -> [f64; NUM_SIGNALS] {
         std::array::from_fn(|s| if self.count[s] > 0 { (self.sum_sq[s] / self.count[s] as f64).sqrt() } else { 0.0 })
     }
 
     /// The objective: the sum over signals of their weighted mean squares over scale².
     pub fn objective(&self) -> f64 {
-        (0..4).filter(|&s| self.count[s] > 0).map(|s| self.weighted_sq[s] / self.count[s] as f64 / SIGNALS[s].2.powi(2)).sum()
+        (0..NUM_SIGNALS).filter(|&s| self.count[s] > 0).map(|s| self.weighted_sq[s] / self.count[s] as f64 / SIGNALS[s].2.powi(2)).sum()
     }
 
     /// Adds `other`'s sums to these.
     pub fn add(&mut self, other: &ErrorSums) {
-        for s in 0..4 {
+        for s in 0..NUM_SIGNALS {
             self.sum_sq[s] += other.sum_sq[s];
             self.weighted_sq[s] += other.weighted_sq[s];
             self.count[s] += other.count[s];
@@ -115,6 +122,10 @@ pub(super) fn smooth(rows: &mut [Measured], m: usize) {
         let n = near.len() as f32;
         row.joints_rad = std::array::from_fn(|i| near.iter().map(|r| r.joints_rad[i]).sum::<f32>() / n);
         row.current_a = std::array::from_fn(|i| near.iter().map(|r| r.current_a[i]).sum::<f32>() / n);
+        if row.supply_v.is_some() {
+            let (sum, n) = near.iter().filter_map(|r| r.supply_v).fold((0.0, 0.0), |(s, n), v| (s + v, n + 1.0));
+            row.supply_v = Some(sum / n);
+        }
         let poses: Vec<[f32; 6]> = near.iter().filter_map(|r| r.pose).collect();
         if row.pose.is_some() && !poses.is_empty() {
             row.pose = Some(std::array::from_fn(|i| poses.iter().map(|p| p[i]).sum::<f32>() / poses.len() as f32));
@@ -220,6 +231,7 @@ pub fn windows(rec: &Recording, config: &TwinConfig, model: &RobotModel, holdout
                 targets: r.cmd.targets,
                 joints_rad: angles(&r.telemetry.positions),
                 current_a: r.telemetry.current_a,
+                supply_v: r.telemetry.supply_v,
                 pose: r.mocap.map(|m| relative(pose6(m.position_m, m.quat_wxyz), start_pose)),
             })
             .collect();
@@ -233,7 +245,7 @@ pub fn windows(rec: &Recording, config: &TwinConfig, model: &RobotModel, holdout
             start_targets: before[START_AVERAGE - 1].cmd.targets,
             rows,
             held_out: holdout_every > 0 && index % holdout_every == 1,
-            spread: [0.0; 4],
+            spread: [0.0; NUM_SIGNALS],
         });
         start = end;
     }
@@ -256,6 +268,15 @@ fn current_offsets(window: &Window, predicted: &[Measured]) -> [f64; NUM_SERVOS]
     std::array::from_fn(|i| pairs.iter().map(|(m, p)| f64::from(p.current_a[i] - m.current_a[i])).sum::<f64>() / n)
 }
 
+/// The mean supply-voltage error over a window's scored rows where both report it: voltages
+/// are compared about it (their level is the supply's no-load voltage less the resistance
+/// times a standing current, which is as indeterminate as the currents').
+fn voltage_offset(window: &Window, predicted: &[Measured]) -> f64 {
+    let pairs = window.rows.iter().zip(predicted).skip(SETTLE_STEPS).filter_map(|(m, p)| Some((m.supply_v?, p.supply_v?)));
+    let (sum, n) = pairs.fold((0.0, 0usize), |(s, n), (m, p)| (s + f64::from(p - m), n + 1));
+    sum / n.max(1) as f64
+}
+
 /// How much a window's errors of signal `s` count: 1 where the twin's timing draws agree,
 /// less where they spread ([`Window::spread`]): scale² / (scale² + spread). A twin's prediction
 /// of the mean cannot follow one draw there, and fitting to it would fit the draw. Measured
@@ -272,7 +293,12 @@ pub fn weight(window: &Window, s: usize) -> f64 {
 pub fn errors(window: &Window, predicted: &[Measured]) -> ErrorSums {
     let mut e = ErrorSums::default();
     let offset = current_offsets(window, predicted);
+    let v_offset = voltage_offset(window, predicted);
     for (m, p) in window.rows.iter().zip(predicted).skip(SETTLE_STEPS) {
+        if let (Some(mv), Some(pv)) = (m.supply_v, p.supply_v) {
+            e.sum_sq[4] += (f64::from(pv - mv) - v_offset).powi(2);
+            e.count[4] += 1;
+        }
         for i in 0..NUM_SERVOS {
             e.sum_sq[0] += f64::from(p.joints_rad[i] - m.joints_rad[i]).powi(2);
             e.sum_sq[1] += (f64::from(p.current_a[i] - m.current_a[i]) - offset[i]).powi(2);
@@ -292,18 +318,19 @@ pub fn errors(window: &Window, predicted: &[Measured]) -> ErrorSums {
     e
 }
 
-/// Residuals per control period in [`residuals`]: position and current of each servo, then
-/// the pose's six.
-pub const RESIDUALS_PER_ROW: usize = 2 * NUM_SERVOS + 6;
+/// Residuals per control period in [`residuals`]: position and current of each servo, the
+/// pose's six, then the supply voltage.
+pub const RESIDUALS_PER_ROW: usize = 2 * NUM_SERVOS + 6 + 1;
 
 /// Residuals normalized so that their squares sum to [`ErrorSums::objective`] over the same
 /// windows (for the fit's uncertainty), in a fixed order.
 pub fn residuals(windows: &[&Window], predicted: &[Vec<Measured>], total: &ErrorSums) -> Vec<f64> {
-    let weight: [f64; 4] = std::array::from_fn(|s| 1.0 / (SIGNALS[s].2 * (total.count[s].max(1) as f64).sqrt()));
+    let weight: [f64; NUM_SIGNALS] = std::array::from_fn(|s| 1.0 / (SIGNALS[s].2 * (total.count[s].max(1) as f64).sqrt()));
     let mut r = Vec::new();
     for (w, pred) in windows.iter().zip(predicted) {
         let offset = current_offsets(w, pred);
-        let weight: [f64; 4] = std::array::from_fn(|s| weight[s] * self::weight(w, s).sqrt());
+        let v_offset = voltage_offset(w, pred);
+        let weight: [f64; NUM_SIGNALS] = std::array::from_fn(|s| weight[s] * self::weight(w, s).sqrt());
         for (m, p) in w.rows.iter().zip(pred).skip(SETTLE_STEPS) {
             for i in 0..NUM_SERVOS {
                 r.push(f64::from(p.joints_rad[i] - m.joints_rad[i]) * weight[0]);
@@ -317,6 +344,10 @@ pub fn residuals(windows: &[&Window], predicted: &[Vec<Measured>], total: &Error
             } else {
                 r.extend([0.0; 6]);
             }
+            r.push(match (m.supply_v, p.supply_v) {
+                (Some(mv), Some(pv)) => (f64::from(pv - mv) - v_offset) * weight[4],
+                _ => 0.0,
+            });
         }
     }
     r

@@ -8,6 +8,11 @@ use rand::Rng;
 use super::{PendingCommand, ServoLoad, StepOutput, Twin};
 use crate::SimError;
 
+/// The supply voltage telemetry reports is read to this step, volts: the INA219's bus-voltage
+/// register LSB (datasheet, TI INA219 SBOS448G, "Bus Voltage Register": 4 mV), the sensor the
+/// reference firmware reads its current from.
+const SUPPLY_V_LSB: f32 = 0.004;
+
 impl Twin {
     /// The robot receives a servo command now. It takes effect after the link latency and its
     /// wait for the next PWM frame (a draw of the jitter), which telemetry reports. A command with a non-finite or out-of-range target is rejected whole,
@@ -55,6 +60,7 @@ impl Twin {
         let supply = self.model.config.supply.filter(|_| self.model.config.servo.envelope == quaid_robot::Envelope::DcMotor);
         let mut loads = [ServoLoad::default(); NUM_SERVOS];
         let mut supply_v = f32::INFINITY;
+        let mut supply_v_sum = 0.0f32;
         for _ in 0..substeps {
             self.apply_due_commands();
             let states = self.world.joint_states();
@@ -62,6 +68,7 @@ impl Twin {
             let v = supply.as_ref().map_or(rated_v, |s| s.voltage_at(self.state.supply_current_a));
             let scale = if supply.is_some() { v / rated_v } else { 1.0 };
             supply_v = supply_v.min(v);
+            supply_v_sum += v;
             let mut current = 0.0;
             for (i, servo) in self.state.servos.iter_mut().enumerate() {
                 let back_emf = servo.back_emf_nm_s_per_rad();
@@ -136,6 +143,8 @@ impl Twin {
             // µs, to the nanosecond: a replay then acts where the twin did (rounded to whole µs,
             // the fit's objective at the truth of seed 2, noise off, was 0.25 against 0.24).
             frame_wait_us: self.state.last_frame_wait_s.map(|w| (w.max(0.0) * 1e6) as f32),
+            // The period's mean, like the currents.
+            supply_v: Some(crate::servo::quantize(supply_v_sum / substeps as f32, SUPPLY_V_LSB)),
             imu,
             range,
         };

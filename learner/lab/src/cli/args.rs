@@ -292,6 +292,11 @@ pub struct FitArgs {
     /// Fit only these parameters (comma-separated names, as the report lists them).
     #[arg(long, value_delimiter = ',')]
     pub only: Vec<String>,
+    /// The robot weighed (on a kitchen scale), kg: the body's mass is set from it (less the
+    /// URDF's other links) and not fitted. Without it, body mass, stall torque, loop gain and
+    /// gear friction trade along one valley (README, "Bringing up your robot").
+    #[arg(long)]
+    pub weighed_kg: Option<f64>,
     /// Also check each parameter by a parametric bootstrap: this many resamples (the
     /// recording's commands replayed by the fitted twin with the twin's noise and timing), each
     /// refitted as the fit was; a parameter is identifiable only if every refit lands within its

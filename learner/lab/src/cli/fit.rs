@@ -76,7 +76,7 @@ pub fn fit(args: FitArgs) -> Result<()> {
     let model = twin.robot_model()?;
     let stem = args.log.file_stem().map_or("recording".into(), |s| s.to_string_lossy().into_owned());
     let out = args.out.clone().unwrap_or_else(|| args.log.with_file_name(format!("fit-{stem}")));
-    let options = FitOptions { max_evals: args.evals, only: args.only.clone(), ..FitOptions::default() };
+    let options = FitOptions { max_evals: args.evals, only: args.only.clone(), weighed_kg: args.weighed_kg, ..FitOptions::default() };
     let fitter = Fitter::new(&rec, &twin, &model, options)?;
     eprintln!(
         "fitting {} windows ({} held out) of {:.0} s to the twin of robot `{}`, ≤ {} predictions, on {} threads",
@@ -87,6 +87,9 @@ pub fn fit(args: FitArgs) -> Result<()> {
         args.evals,
         std::thread::available_parallelism().map_or(1, |n| n.get())
     );
+    if fitter.fits_body_mass() {
+        eprintln!("the robot not weighed: body mass is fitted, and it, stall torque, loop gain and gear friction will be called not identifiable (weigh it and pass --weighed-kg)");
+    }
     let mut shown = 0;
     let (mut report, x) = fitter.run(&mut |p| {
         if p.evaluations >= shown + 100 {
@@ -150,10 +153,24 @@ fn markdown(r: &FitReport, log: &Path, twin: &Path) -> String {
         0 => "Command timing: the robot's telemetry reports no PWM frame waits (`frame_wait_us`); each command predicted at the jitter's mean.\n\n".to_string(),
         n => format!("Command timing: {n} of {} commands replayed with the PWM frame wait the robot reported (the rest, superseded within the control period they were applied in, at its start).\n\n", r.commands),
     };
+    s += &match r.weighed {
+        Some((kg, body)) => format!("Body mass: from the robot weighed at {kg:.4} kg, {body:.4} kg (the other links' from the URDF), not fitted.\n\n"),
+        None if r.params.iter().any(|p| p.name == "body mass") => {
+            "Body mass: fitted, the robot not weighed (`--weighed-kg`): body mass, stall torque, loop gain and gear friction scaled alike change a recording little, so none of them is called identifiable; weigh the robot to have them.\n\n".into()
+        }
+        None => String::new(),
+    };
+    if !r.before_error.rms.iter().any(|(name, _, _)| name == "supply voltage") {
+        s += "Supply voltage: the robot's telemetry reports none (`supply_v`); the supply resistance is fitted from its effect on the servos alone.\n\n";
+    }
     s += "| parameter | nominal | fitted | ± (1 s.e.) | bootstrap: refits within | |\n|---|---|---|---|---|---|\n";
     let terms = |p: &quaid_sim::fit::FittedParam, v: f64| if !v.is_finite() { "∞".into() } else if p.relative { format!("{:.1} %", 100.0 * v) } else { format!("{:.4} {}", v, p.unit) };
     for p in &r.params {
-        let verdict = if p.identifiable { "identifiable" } else { "not identifiable from this recording" };
+        let verdict = match (&p.why_not, p.identifiable) {
+            (Some(why), _) => format!("not identifiable: {why}"),
+            (None, true) => "identifiable".into(),
+            (None, false) => "not identifiable from this recording".into(),
+        };
         let boot = p.bootstrap_max_dev.map_or("—".into(), |d| terms(p, d));
         s += &format!("| {} ({}) | {:.4} | {:.4} | {} | {boot} | {verdict} |\n", p.name, p.unit, p.nominal, p.fitted, terms(p, p.std_error));
     }
@@ -189,12 +206,15 @@ fn plots(fitter: &Fitter, x: &[f64], out: &Path) -> Result<()> {
             Line { label: "fitted twin".into(), points: series(f, &after[0]) },
         ],
     };
-    let panels = [
+    let mut panels = vec![
         panel("fl knee (rad)", &|r| Some(r.joints_rad[joint])),
         panel("fl knee current (A)", &|r| Some(r.current_a[joint])),
         panel("body height change (mm)", &|r| r.pose.map(|p| 1000.0 * p[2])),
         panel("body yaw change (rad)", &|r| r.pose.map(|p| p[5])),
     ];
+    if w.rows.iter().any(|r| r.supply_v.is_some()) {
+        panels.push(panel("supply voltage (V)", &|r| r.supply_v));
+    }
     curves(&out.join(format!("fit-{}", w.segment.replace(' ', "-"))), "time in the window (s)", &panels)?;
     Ok(())
 }
