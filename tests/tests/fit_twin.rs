@@ -141,7 +141,8 @@ fn a_fit_recovers_drawn_perturbations_within_ten_percent() {
     for seed in 1..=3 {
         let (pc, pm) = Perturbation::drawn(seed).apply(&config, &model, 1000 + seed);
         let rec = known::record(&pc, &pm, &ExcitationConfig::default()).unwrap();
-        // `quaid fit`'s default budget: 1,400 predictions (≈ 6.5 min each on 2 cores).
+        // `quaid fit`'s default budget, 1,400 predictions (6–12 min a fit on 2 cores, by host):
+        // with 1,000 or 600 seed 2's gear friction stops 10.5 % low, called identifiable.
         let options = FitOptions { weighed_kg: Some(pm.total_mass_kg()), ..FitOptions::default() };
         let (report, _) = Fitter::new(&rec, &config, &model, options).unwrap().run(&mut |_| {}).unwrap();
         let ratio = report.before_error.objective / report.after_error.objective;
