@@ -2,7 +2,8 @@
 //! uses it (`quaid_sim::device::handle`, its `[device]` settings, its calibration) and as the
 //! firmware's message handler uses it (robot/firmware/src/handler.rs and its build-time
 //! calibration, compiled here on the host): identical outcomes, servo output, status bytes and
-//! counters at every step.
+//! counters at every step. And the firmware's timing of its PWM frames (frames.rs) against a
+//! PCA9685 of its own clock, and each command's wait for its frame in telemetry.
 
 #[allow(dead_code)]
 #[path = "../../robot/firmware/src/handler.rs"]
@@ -11,6 +12,10 @@ mod handler;
 #[allow(dead_code)]
 #[path = "../../robot/firmware/build/calibration.rs"]
 mod calibration;
+
+#[allow(dead_code)]
+#[path = "../../robot/firmware/src/frames.rs"]
+mod frames;
 
 use std::path::Path;
 
@@ -220,4 +225,82 @@ fn the_twin_and_the_firmware_handler_answer_one_stream_identically() {
     assert_eq!((c.applied, trips as u64, c.watchdog_trips), (27, 1, 1));
     assert!(outcomes.contains(&Outcome::Ignored));
     assert_eq!(outcomes.iter().filter(|o| matches!(o, Outcome::Refused(_))).count() as u64, r.total() + c.stale + c.out_of_order + c.wrong_epoch + c.releases_refused + c.estopped);
+}
+
+/// A PCA9685 whose oscillator runs 1.5 % fast (frames of 19,690 µs, not the prescale's 19,988),
+/// its marker's edges seen up to 40 µs late (the interrupt), one in seven missed, one glitch: a
+/// write wanted at any moment starts then or later, after its frame's pulses have ended and at
+/// least [`frames::WRITE_LEAD_US`] before the next frame, which is the frame it names (within
+/// 150 µs), and no frame later than it needs.
+#[test]
+fn the_firmware_times_its_writes_to_the_pca9685s_frames() {
+    let period = 19_690.0f64;
+    let edge = |k: u64| (1e6 + k as f64 * period) as u64;
+    let frame_of = |t: u64| ((t as f64 - 1e6) / period).floor() as u64;
+    let mut frames = frames::Frames::new(19_988.48);
+    assert_eq!(frames.slot(2_000_000), None, "no edge seen yet");
+    let mut lcg = 12345u64;
+    let mut late = || {
+        lcg = lcg.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (lcg >> 33) % 41
+    };
+    for k in 0..200 {
+        let seen = edge(k) + late();
+        if k % 7 != 3 {
+            frames.edge(seen);
+        }
+        if k == 50 {
+            frames.edge(seen + 3_000);
+        }
+        if k < 5 {
+            // Measured first (edges 0-4: four frames).
+            assert_eq!(frames.slot(seen + 10), None, "frame {k}: timed before the frame was measured");
+            continue;
+        }
+        for j in 0..40 {
+            let now = seen + 10 + j * 499;
+            let slot = frames.slot(now).expect("frames seen");
+            let f = frame_of(slot.write_at_us);
+            let (phase, to_next) = (slot.write_at_us - edge(f), edge(f + 1) - slot.write_at_us);
+            assert!(slot.write_at_us >= now, "frame {k}, {j}: {slot:?} before {now}");
+            assert!(phase + 150 >= frames::WRITE_FROM_US && to_next + 150 >= frames::WRITE_LEAD_US, "frame {k}, {j}: {slot:?}, phase {phase} µs");
+            assert!(slot.frame_us.abs_diff(edge(f + 1)) <= 150, "frame {k}, {j}: {slot:?} against {}", edge(f + 1));
+            // The first frame that leaves room for the write (up to the margins' error).
+            let soonest = if now - edge(frame_of(now)) + frames::WRITE_LEAD_US + 150 < period as u64 { frame_of(now) + 1 } else { frame_of(now) + 2 };
+            assert!(f + 1 <= soonest, "frame {k}, {j}: {slot:?} waits a frame more than it needs");
+        }
+    }
+    assert_eq!(frames.glitches, 1);
+    assert!((frames.period_us() - period as f32).abs() < 20.0, "{}", frames.period_us());
+    assert_eq!(frames.slot(edge(199) + 4 * period as u64), None, "the marker silent for four frames");
+}
+
+/// Each command's wait for the frame that carried it goes out in telemetry as `frame_wait_us`,
+/// once, for the command `last_cmd_seq` names; a write too close to its frame to know, or no
+/// frames seen, says `null` (the fit then predicts that command at the wait's mean).
+#[test]
+fn the_firmware_reports_each_commands_wait_for_its_frame() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let robot = RobotConfig::load(&root.join("robot/quaid-lite.toml")).unwrap();
+    let fw_text = std::fs::read_to_string(root.join("robot/firmware/firmware.toml")).unwrap();
+    let fw = calibration::FirmwareConfig::from_toml_str(&fw_text, "firmware.toml").unwrap();
+    let mut h = handler::Handler::new(ROBOT, calibration::device(&fw).unwrap(), calibration::servos(&robot, &fw).unwrap());
+    let topic = Topics::new(ROBOT).cmd;
+    let wait = |h: &mut handler::Handler, now: u64| {
+        let mut buf = [0u8; 1024];
+        let json: serde_json::Value = serde_json::from_slice(h.telemetry(now, 1.0, None, &mut buf).unwrap()).unwrap();
+        (json["last_cmd_seq"].as_u64().unwrap(), json["frame_wait_us"].as_f64())
+    };
+    assert_eq!(wait(&mut h, 0), (0, None));
+    assert!(matches!(h.on_message(&topic, &cmd(1, 1, 0, [0.1; 8]), 1_000_000), handler::Handled::Command(_)));
+    h.carried(Some(1_012_000), 1_004_000);
+    h.carried(Some(1_032_000), 1_020_000); // the same command's pulses again: its wait stays
+    assert_eq!(wait(&mut h, 1_040_000), (1, Some(12_000.0)));
+    h.on_message(&topic, &cmd(1, 2, 50_000, [0.2; 8]), 1_050_000);
+    assert_eq!(wait(&mut h, 1_051_000), (2, None), "not written yet");
+    h.carried(Some(1_070_000), 1_069_900);
+    assert_eq!((wait(&mut h, 1_090_000), h.late_writes), ((2, None), 1), "written 100 µs before its frame");
+    h.on_message(&topic, &cmd(1, 3, 100_000, [0.3; 8]), 1_100_000);
+    h.carried(None, 1_101_000);
+    assert_eq!(wait(&mut h, 1_140_000), (3, None), "no frames seen");
 }

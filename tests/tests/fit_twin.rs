@@ -128,33 +128,37 @@ fn a_weighed_robot_gives_the_fit_its_body_mass() {
     assert!(e.to_string().contains("weighed mass"), "{e}");
 }
 
-/// Issue 24's known answer: three perturbations drawn by seed (stall torque, no-load speed,
-/// body mass and foot friction ±10–30 %, latency +10–30 ms), recorded with the mocap and readback
-/// noise and the PWM jitter on, each robot weighed (`--weighed-kg`: its body mass given), the
-/// other nine parameters fitted: every one the report calls identifiable within 10 % of the
-/// truth (latency and centre of mass within 5 ms and 5 mm), the perturbed ones among them, and
-/// the held-out error at least 5× lower.
+/// Issue 24's known answer: a perturbation drawn by seed (stall torque, no-load speed, body mass
+/// and foot friction ±10–30 %, latency +10–30 ms), recorded with the mocap and readback noise and
+/// the PWM jitter on, the robot weighed (`--weighed-kg`: its body mass given), the other nine
+/// parameters fitted: every one the report calls identifiable within 10 % of the truth (latency
+/// and centre of mass within 5 ms and 5 mm), the perturbed ones among them, and the held-out
+/// error at least 5× lower.
+///
+/// Seed 2 only, the hardest of the three the issue asks for: with 1,000 or 600 predictions its
+/// gear friction stops 10.5 % low, called identifiable, where seed 1 passes at both (measured).
+/// One fit is about 12 min on a slow 2-core host; three put CI at 89 min of its 90. All three:
+/// `fit_recovery -- 1400 --seeds 1,2,3 --weighed` (the same fits; the log in
+/// `learner/results/fit-recovery/weighed-seeds-1-2-3.log`, README "Bringing up your robot").
 #[test]
-fn a_fit_recovers_drawn_perturbations_within_ten_percent() {
+fn a_fit_recovers_a_drawn_perturbation_within_ten_percent() {
     let config = TwinConfig::default();
     let model = config.robot_model().unwrap();
-    for seed in 1..=3 {
-        let (pc, pm) = Perturbation::drawn(seed).apply(&config, &model, 1000 + seed);
-        let rec = known::record(&pc, &pm, &ExcitationConfig::default()).unwrap();
-        // `quaid fit`'s default budget, 1,400 predictions (6–12 min a fit on 2 cores, by host):
-        // with 1,000 or 600 seed 2's gear friction stops 10.5 % low, called identifiable.
-        let options = FitOptions { weighed_kg: Some(pm.total_mass_kg()), ..FitOptions::default() };
-        let (report, _) = Fitter::new(&rec, &config, &model, options).unwrap().run(&mut |_| {}).unwrap();
-        let ratio = report.before_error.objective / report.after_error.objective;
-        assert!(ratio >= 5.0, "seed {seed}: held-out error only {ratio:.1}x lower: {report:?}");
-        for p in &report.params {
-            let def = PARAMS.iter().find(|d| d.name == p.name).unwrap();
-            let truth = def.get(&pc, &pm);
-            let must = known::PERTURBED.contains(&p.name.as_str()) || p.name == "latency";
-            assert!(p.identifiable || !must, "seed {seed}: {} not called identifiable: {p:?}", p.name);
-            let (off, within) = if p.relative { ((p.fitted / truth - 1.0).abs(), 0.10) } else { ((p.fitted - truth).abs(), def.resolution) };
-            assert!(!p.identifiable || off <= within, "seed {seed}: {} fitted {:.5}, truth {truth:.5}", p.name, p.fitted);
-        }
+    let seed = 2;
+    let (pc, pm) = Perturbation::drawn(seed).apply(&config, &model, 1000 + seed);
+    let rec = known::record(&pc, &pm, &ExcitationConfig::default()).unwrap();
+    // `quaid fit`'s default budget, 1,400 predictions (6–12 min a fit on 2 cores, by host).
+    let options = FitOptions { weighed_kg: Some(pm.total_mass_kg()), ..FitOptions::default() };
+    let (report, _) = Fitter::new(&rec, &config, &model, options).unwrap().run(&mut |_| {}).unwrap();
+    let ratio = report.before_error.objective / report.after_error.objective;
+    assert!(ratio >= 5.0, "held-out error only {ratio:.1}x lower: {report:?}");
+    for p in &report.params {
+        let def = PARAMS.iter().find(|d| d.name == p.name).unwrap();
+        let truth = def.get(&pc, &pm);
+        let must = known::PERTURBED.contains(&p.name.as_str()) || p.name == "latency";
+        assert!(p.identifiable || !must, "{} not called identifiable: {p:?}", p.name);
+        let (off, within) = if p.relative { ((p.fitted / truth - 1.0).abs(), 0.10) } else { ((p.fitted - truth).abs(), def.resolution) };
+        assert!(!p.identifiable || off <= within, "{} fitted {:.5}, truth {truth:.5}", p.name, p.fitted);
     }
 }
 

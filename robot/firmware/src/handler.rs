@@ -40,12 +40,18 @@ pub struct Handler {
     robot: &'static str,
     device: Device,
     servos: [Servo; NUM_SERVOS],
+    /// The last command applied: its `seq` and when it arrived (the robot's clock, µs).
+    arrived: Option<(u64, u64)>,
+    /// The wait of command `seq` for the PWM frame that carried it, µs (none: unknown).
+    frame_wait: Option<(u64, Option<f32>)>,
+    /// Writes that finished too close to their frame to know whether it carried them.
+    pub late_writes: u32,
 }
 
 impl Handler {
     /// A robot `robot` (its id) just booted, with the build's settings and calibration.
     pub fn new(robot: &'static str, config: Config, servos: [Servo; NUM_SERVOS]) -> Self {
-        Handler { robot, device: Device::new(config), servos }
+        Handler { robot, device: Device::new(config), servos, arrived: None, frame_wait: None, late_writes: 0 }
     }
 
     fn input(&self, topic: &str) -> Option<Input> {
@@ -61,7 +67,10 @@ impl Handler {
     pub fn on_message(&mut self, topic: &str, payload: &[u8], now_us: u64) -> Handled {
         match self.input(topic) {
             Some(Input::Cmd) => match self.device.command(payload, now_us) {
-                Ok(c) => Handled::Command(c),
+                Ok(c) => {
+                    self.arrived = Some((c.seq, now_us));
+                    Handled::Command(c)
+                }
                 Err(r) => Handled::Refused(r),
             },
             Some(Input::Estop) => match self.device.estop(payload) {
@@ -103,6 +112,22 @@ impl Handler {
         }
     }
 
+    /// The servos were written (or already had these pulses) at `done_us`, for the frame that
+    /// begins at `frame_us` (none: the frames are not seen, `frames::Frames::slot`): the wait
+    /// of the command they follow, if they follow one and its wait is not known yet, for
+    /// telemetry's `frame_wait_us`.
+    pub fn carried(&mut self, frame_us: Option<u64>, done_us: u64) {
+        let Some((seq, arrived_us)) = self.arrived else { return };
+        let known = self.frame_wait.is_some_and(|(s, _)| s == seq);
+        if known || !matches!(self.device.drive(), Drive::Targets(_)) || seq != self.device.last_cmd_seq() {
+            return;
+        }
+        let late = frame_us.is_some_and(|f| done_us + crate::frames::LATE_MARGIN_US > f);
+        self.late_writes += u32::from(late);
+        let wait = frame_us.filter(|_| !late).map(|f| f.saturating_sub(arrived_us) as f32);
+        self.frame_wait = Some((seq, wait));
+    }
+
     /// Whether the status is due at `now_us`.
     pub fn status_due(&self, now_us: u64) -> bool {
         self.device.status_due(now_us)
@@ -122,12 +147,14 @@ impl Handler {
     /// The next telemetry payload. The robot measures one current, the servos' shared supply:
     /// each servo's entry is an eighth of it. Its hobby servos have no position feedback:
     /// `positions` are the targets they are driven to (robot/firmware/README.md says so). The
-    /// supply's voltage (`None`: not read) goes out as `supply_v`.
+    /// supply's voltage (`None`: not read) goes out as `supply_v`, and the last command's wait
+    /// for its PWM frame ([`Handler::carried`]) as `frame_wait_us`.
     pub fn telemetry<'b>(&mut self, now_us: u64, supply_current_a: f32, supply_v: Option<f32>, buf: &'b mut [u8]) -> Result<&'b [u8], BufferTooSmall> {
         let per_servo = if supply_current_a.is_finite() { supply_current_a / NUM_SERVOS as f32 } else { 0.0 };
         let positions = self.targets();
         let mut telemetry = self.device.next_telemetry(now_us, positions, [per_servo; NUM_SERVOS], None, None);
         telemetry.supply_v = supply_v.filter(|v| v.is_finite());
+        telemetry.frame_wait_us = self.frame_wait.and_then(|(seq, w)| w.filter(|_| seq == telemetry.last_cmd_seq));
         telemetry.encode(buf)
     }
 

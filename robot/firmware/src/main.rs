@@ -1,6 +1,7 @@
 //! quaid's reference firmware for an ESP32-C3: robot/PROTOCOL.md over WiFi and MQTT, every rule
-//! run by quaid-core (the same code as the twin's device loop), eight servos through a PCA9685,
-//! the servo supply's current from an INA219, a hardware watchdog. See README.md (wiring, bill
+//! run by quaid-core (the same code as the twin's device loop), eight servos through a PCA9685
+//! (its PWM frames timed through a marker channel: frames.rs), the servo supply's current from
+//! an INA219, a hardware watchdog. See README.md (wiring, bill
 //! of materials, building, flashing, calibration, and what has not been tried on a board).
 
 #![no_std]
@@ -8,6 +9,7 @@
 
 extern crate alloc;
 
+mod frames;
 mod handler;
 mod hw;
 mod link;
@@ -29,7 +31,7 @@ use embassy_time::{Duration, Instant, Timer};
 use esp_alloc as _;
 use esp_backtrace as _;
 use esp_hal::clock::CpuClock;
-use esp_hal::gpio::{Level, Output, OutputConfig};
+use esp_hal::gpio::{Input, InputConfig, Level, Output, OutputConfig, Pull};
 use esp_hal::i2c::master::{Config as I2cConfig, I2c};
 use esp_hal::rng::Rng;
 use esp_hal::time::Rate;
@@ -57,9 +59,11 @@ const MQTT_PORT: &str = match option_env!("QUAID_MQTT_PORT") {
 /// The hardware watchdog resets the chip if the control loop stalls this long.
 const HARDWARE_WATCHDOG_MS: u64 = 2_000;
 
-/// What the tasks share: the handler (the core) and the latest supply current and voltage.
+/// What the tasks share: the handler (the core), the PWM frames, and the latest supply current
+/// and voltage.
 pub struct State {
     pub handler: Handler,
+    pub frames: frames::Frames,
     pub supply_current_a: f32,
     pub supply_v: Option<f32>,
     pub force_status: bool,
@@ -117,6 +121,7 @@ async fn main(spawner: Spawner) -> ! {
         Shared {
             state: Mutex::new(RefCell::new(State {
                 handler: Handler::new(ROBOT_ID, calibration::DEVICE, calibration::SERVOS),
+                frames: frames::Frames::new(hw::FRAME_US),
                 supply_current_a: 0.0,
                 supply_v: None,
                 force_status: false,
@@ -144,6 +149,10 @@ async fn main(spawner: Spawner) -> ! {
     spawner.spawn(link::wifi(controller).expect("one WiFi task"));
     spawner.spawn(link::net(runner).expect("one network task"));
     spawner.spawn(link::mqtt(stack, broker, shared, period).expect("one MQTT task"));
+    // The PCA9685's channel 15 (the frame marker) on GPIO3; unwired, the pull-down keeps it low
+    // and the frames unseen (writes at once, `frame_wait_us` null).
+    let marker = Input::new(peripherals.GPIO3, InputConfig::default().with_pull(Pull::Down));
+    spawner.spawn(marker_edges(marker, shared).expect("one frame marker task"));
 
     let mut wdt = TimerGroup::new(peripherals.TIMG1).wdt;
     wdt.set_timeout(MwdtStage::Stage0, esp_hal::time::Duration::from_millis(HARDWARE_WATCHDOG_MS));
@@ -151,8 +160,19 @@ async fn main(spawner: Spawner) -> ! {
     control(shared, &mut servos, &mut supply, period, &mut wdt).await
 }
 
+/// Each PWM frame's start, from the marker's rising edge.
+#[embassy_executor::task]
+async fn marker_edges(mut marker: Input<'static>, shared: &'static Shared) -> ! {
+    loop {
+        marker.wait_for_rising_edge().await;
+        let t = now_us();
+        shared.lock(|s| s.frames.edge(t));
+    }
+}
+
 /// The control loop: the command watchdog on time, the servos written as soon as something was
-/// applied, the supply current and voltage read once per period, the hardware watchdog fed.
+/// applied where a PWM frame takes them whole (frames.rs), the supply current and voltage read
+/// once per period, the hardware watchdog fed.
 async fn control<TG: esp_hal::timer::timg::TimerGroupInstance>(
     shared: &'static Shared,
     servos: &mut hw::Servos,
@@ -172,9 +192,34 @@ async fn control<TG: esp_hal::timer::timg::TimerGroupInstance>(
         if tripped {
             shared.status_now.signal(());
         }
-        if let Err(e) = servos.write(out) {
-            println!("quaid: PCA9685 write failed ({e:?})");
-            servos.invalidate();
+        let slot = shared.lock(|s| s.frames.slot(now_us()));
+        if servos.differs(out) {
+            if let Some(at) = slot.map(|s| s.write_at_us).filter(|&t| t > now_us()) {
+                Timer::at(Instant::from_micros(at)).await;
+            }
+            // A newer command may have arrived meanwhile: the latest output goes out.
+            let out = shared.lock(|s| s.handler.output());
+            match servos.write(out) {
+                Ok(()) => {
+                    let done = now_us();
+                    let late = shared.lock(|s| {
+                        let before = s.handler.late_writes;
+                        s.handler.carried(slot.map(|s| s.frame_us), done);
+                        Some(s.handler.late_writes).filter(|&n| n > before && n.is_power_of_two())
+                    });
+                    if let Some(n) = late {
+                        println!("quaid: {n} servo writes finished too close to their PWM frame (their frame_wait_us null)");
+                    }
+                }
+                Err(e) => {
+                    println!("quaid: PCA9685 write failed ({e:?})");
+                    servos.invalidate();
+                }
+            }
+        } else {
+            // The pulses out already are the command's: the next frame carries it.
+            let now = now_us();
+            shared.lock(|s| s.handler.carried(slot.map(|s| s.frame_us), now));
         }
         if Instant::now() >= next_sample {
             let current = supply.as_mut().and_then(hw::Supply::current_a).unwrap_or(0.0);
