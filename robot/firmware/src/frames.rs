@@ -5,12 +5,13 @@
 //! The PCA9685 runs its 50 Hz frames from its own oscillator, which the ESP32 cannot read: its
 //! channel 15 marks each frame's start (on at count 0, a 1 ms pulse) into a GPIO, and the
 //! firmware timestamps the rising edges ([`Frames::edge`]). Every channel's pulse starts at
-//! count 0 and ends by [`WRITE_FROM_US`]; a write made after every pulse of a frame has ended
-//! and finished before the next frame starts takes effect at that next frame, whether the chip
-//! latches new values on the I²C STOP or at the end of the cycle (the datasheet, 7.3.3, shows
-//! both) — so the firmware writes only there ([`Frames::slot`]), and a command's wait is the
-//! next frame's start less its arrival: uniform over one frame plus about 2 ms, as the twin
-//! draws it (its `servo_link.jitter_s`; the 2 ms go into the fitted latency).
+//! count 0 and ends by [`WRITE_FROM_US`]. A write can change a pulse within the frame it lands
+//! in (the datasheet's update examples, figs. 10 and 11 of rev. 3: new values act from the I²C
+//! STOP on); one made after every pulse of a frame has ended and finished before the next frame
+//! starts takes effect at that next frame, all eight servos alike — so the firmware writes only
+//! there ([`Frames::slot`]), and a command's wait is the
+//! next frame's start less its arrival: uniform over one frame from 2.5 ms, as the twin
+//! draws it from 0 (its `servo_link.jitter_s`; the 2.5 ms go into the fitted latency).
 
 /// The marker channel's pulse, PCA9685 counts (≈ 1 ms of the 4096 in a frame).
 pub const MARKER_COUNTS: u16 = 205;

@@ -56,6 +56,16 @@ const MQTT_PORT: &str = match option_env!("QUAID_MQTT_PORT") {
     None => "1883",
 };
 
+// Every servo pulse has ended when a frame's writes may begin (frames.rs): a longer `[pulse]
+// max_us` would have writes change pulses within their frame.
+const _: () = {
+    let mut i = 0;
+    while i < calibration::SERVOS.len() {
+        assert!((calibration::SERVOS[i].pulse.max_us as u64) < frames::WRITE_FROM_US, "firmware.toml [pulse] max_us must be below frames::WRITE_FROM_US (2,500 µs)");
+        i += 1;
+    }
+};
+
 /// The hardware watchdog resets the chip if the control loop stalls this long.
 const HARDWARE_WATCHDOG_MS: u64 = 2_000;
 
