@@ -152,12 +152,17 @@ fn stream(topics: &Topics) -> Vec<(u64, String, Vec<u8>)> {
     s.items
 }
 
-#[test]
-fn the_twin_and_the_firmware_handler_answer_one_stream_identically() {
+/// The default robot (quaid-lite) and the shipped firmware.toml, as the firmware's build reads them.
+fn shipped_configs() -> (RobotConfig, calibration::FirmwareConfig) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let robot = RobotConfig::load(&root.join("robot/quaid-lite.toml")).unwrap();
     let fw_text = std::fs::read_to_string(root.join("robot/firmware/firmware.toml")).unwrap();
-    let fw = calibration::FirmwareConfig::from_toml_str(&fw_text, "firmware.toml").unwrap();
+    (robot, calibration::FirmwareConfig::from_toml_str(&fw_text, "firmware.toml").unwrap())
+}
+
+#[test]
+fn the_twin_and_the_firmware_handler_answer_one_stream_identically() {
+    let (robot, fw) = shipped_configs();
     let servos = calibration::servos(&robot, &fw).unwrap();
     let twin_config = quaid_tests::twin_config("");
     assert_eq!(twin_config.robot.config, "builtin", "the twin's default robot is the firmware's default, quaid-lite");
@@ -280,10 +285,7 @@ fn the_firmware_times_its_writes_to_the_pca9685s_frames() {
 /// frames seen, says `null` (the fit then predicts that command at the wait's mean).
 #[test]
 fn the_firmware_reports_each_commands_wait_for_its_frame() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let robot = RobotConfig::load(&root.join("robot/quaid-lite.toml")).unwrap();
-    let fw_text = std::fs::read_to_string(root.join("robot/firmware/firmware.toml")).unwrap();
-    let fw = calibration::FirmwareConfig::from_toml_str(&fw_text, "firmware.toml").unwrap();
+    let (robot, fw) = shipped_configs();
     let mut h = handler::Handler::new(ROBOT, calibration::device(&fw).unwrap(), calibration::servos(&robot, &fw).unwrap());
     let topic = Topics::new(ROBOT).cmd;
     let wait = |h: &mut handler::Handler, now: u64| {

@@ -115,17 +115,19 @@ impl Handler {
     /// The servos were written (or already had these pulses) at `done_us`, for the frame that
     /// begins at `frame_us` (none: the frames are not seen, `frames::Frames::slot`): the wait
     /// of the command they follow, if they follow one and its wait is not known yet, for
-    /// telemetry's `frame_wait_us`.
-    pub fn carried(&mut self, frame_us: Option<u64>, done_us: u64) {
-        let Some((seq, arrived_us)) = self.arrived else { return };
+    /// telemetry's `frame_wait_us`. Returns whether this write was late (counted in
+    /// `late_writes`).
+    pub fn carried(&mut self, frame_us: Option<u64>, done_us: u64) -> bool {
+        let Some((seq, arrived_us)) = self.arrived else { return false };
         let known = self.frame_wait.is_some_and(|(s, _)| s == seq);
         if known || !matches!(self.device.drive(), Drive::Targets(_)) || seq != self.device.last_cmd_seq() {
-            return;
+            return false;
         }
         let late = frame_us.is_some_and(|f| done_us + crate::frames::LATE_MARGIN_US > f);
         self.late_writes += u32::from(late);
         let wait = frame_us.filter(|_| !late).map(|f| f.saturating_sub(arrived_us) as f32);
         self.frame_wait = Some((seq, wait));
+        late
     }
 
     /// Whether the status is due at `now_us`.

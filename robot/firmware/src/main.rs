@@ -212,12 +212,8 @@ async fn control<TG: esp_hal::timer::timg::TimerGroupInstance>(
             match servos.write(out) {
                 Ok(()) => {
                     let done = now_us();
-                    let late = shared.lock(|s| {
-                        let before = s.handler.late_writes;
-                        s.handler.carried(slot.map(|s| s.frame_us), done);
-                        Some(s.handler.late_writes).filter(|&n| n > before && n.is_power_of_two())
-                    });
-                    if let Some(n) = late {
+                    let late = shared.lock(|s| s.handler.carried(slot.map(|s| s.frame_us), done).then_some(s.handler.late_writes));
+                    if let Some(n) = late.filter(|n| n.is_power_of_two()) {
                         println!("quaid: {n} servo writes finished too close to their PWM frame (their frame_wait_us null)");
                     }
                 }
