@@ -137,10 +137,10 @@ fn a_weighed_robot_gives_the_fit_its_body_mass() {
 ///
 /// Seed 2 only, the hardest of the three the issue asks for: with 1,000 or 600 predictions its
 /// gear friction stops 10.5 % low, called identifiable, where seed 1 passes at both (measured).
-/// One fit is about 13 min on a slow 2-core host; three put CI at 89 min of its 90 (about 75
+/// One fit is about 12 min on a slow 2-core host; three put CI at 89 min of its 90 (about 75
 /// without the 13.5 min of rebuilds `.ci/run` has since dropped). All three:
-/// `fit_recovery -- 1400 --seeds 1,2,3 --weighed` (the same fits; the log in
-/// `learner/results/fit-recovery/weighed-seeds-1-2-3.log`, README "Bringing up your robot").
+/// `fit_recovery -- 1200 --seeds 1,2,3 --weighed` (the same fits; the log in
+/// `learner/results/fit-recovery/weighed-1200-seeds-1-2-3.log`, README "Bringing up your robot").
 #[test]
 fn a_fit_recovers_a_drawn_perturbation_within_ten_percent() {
     let config = TwinConfig::default();
@@ -148,7 +148,7 @@ fn a_fit_recovers_a_drawn_perturbation_within_ten_percent() {
     let seed = 2;
     let (pc, pm) = Perturbation::drawn(seed).apply(&config, &model, 1000 + seed);
     let rec = known::record(&pc, &pm, &ExcitationConfig::default()).unwrap();
-    // `quaid fit`'s default budget, 1,400 predictions (6–12 min a fit on 2 cores, by host).
+    // `quaid fit`'s default budget, 1,200 predictions (5–11 min a fit on 2 cores, by host).
     let options = FitOptions { weighed_kg: Some(pm.total_mass_kg()), ..FitOptions::default() };
     let (report, _) = Fitter::new(&rec, &config, &model, options).unwrap().run(&mut |_| {}).unwrap();
     let ratio = report.before_error.objective / report.after_error.objective;

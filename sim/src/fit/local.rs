@@ -3,87 +3,110 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use super::{Fitter, problem};
+use super::problem::{self, ErrorSums};
+use super::{Fitter, in_parallel};
 use crate::SimError;
 
 /// The central differences' step, in optimiser coordinates.
 const H: f64 = 0.1;
 
+/// The residuals at a point, their Jacobian there, and the held-out windows' errors there.
+pub(super) struct Jacobian {
+    residuals: Vec<f64>,
+    jac: DMatrix<f64>,
+    pub held_out: ErrorSums,
+}
+
 impl Fitter {
-    /// The residuals at `x` and their Jacobian by central differences (2 replays per
-    /// coordinate, in parallel).
-    fn jacobian(&self, x: &[f64]) -> Result<(Vec<f64>, DMatrix<f64>), SimError> {
+    /// The residuals at `x` and their Jacobian by central differences: 1 + 2 replays per
+    /// coordinate, all at once.
+    fn jacobian(&self, x: &[f64]) -> Result<Jacobian, SimError> {
         let n = x.len();
-        let residuals = |x: &[f64]| -> Result<Vec<f64>, SimError> {
-            let (windows, predicted) = self.predict(x, false)?;
-            let total = problem::total(&windows, &predicted);
-            Ok(problem::residuals(&windows, &predicted, &total))
+        let shifted = |j: usize, by: f64| {
+            let mut p = x.to_vec();
+            p[j] += by;
+            p
         };
-        let r0 = residuals(x)?;
-        let shifted: Vec<Result<(Vec<f64>, Vec<f64>), SimError>> = std::thread::scope(|s| {
-            let handles: Vec<_> = (0..n)
-                .map(|j| {
-                    let residuals = &residuals;
-                    s.spawn(move || {
-                        let mut up = x.to_vec();
-                        let mut down = x.to_vec();
-                        up[j] += H;
-                        down[j] -= H;
-                        Ok((residuals(&up)?, residuals(&down)?))
-                    })
-                })
-                .collect();
-            handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(SimError::Snapshot("a fit thread panicked".into())))).collect()
+        let points: Vec<Vec<f64>> = std::iter::once(x.to_vec()).chain((0..n).flat_map(|j| [shifted(j, H), shifted(j, -H)])).collect();
+        let replays = in_parallel(&points, |p| -> Result<(Vec<f64>, ErrorSums), SimError> {
+            let (fitted, held_out) = self.replay(p)?;
+            let (windows, predicted): (Vec<_>, Vec<_>) = fitted.into_iter().unzip();
+            let total = problem::total(&windows, &predicted);
+            Ok((problem::residuals(&windows, &predicted, &total), held_out))
         });
+        let mut replays = replays.into_iter();
+        let (r0, held_out) = replays.next().expect("the centre is replayed")?;
         let mut jac = DMatrix::<f64>::zeros(r0.len(), n);
-        for (j, pair) in shifted.into_iter().enumerate() {
-            let (up, down) = pair?;
+        for j in 0..n {
+            let (up, _) = replays.next().expect("each coordinate is replayed up")?;
+            let (down, _) = replays.next().expect("each coordinate is replayed down")?;
             for k in 0..r0.len() {
                 jac[(k, j)] = (up[k] - down[k]) / (2.0 * H);
             }
         }
-        Ok((r0, jac))
+        Ok(Jacobian { residuals: r0, jac, held_out })
     }
 
-    /// Up to `steps` Levenberg–Marquardt steps from `x` (each kept only if it lowers the
-    /// objective); the point reached and the replays made. CMA-ES's step shrinks slowly along
+    /// Up to `steps` Levenberg–Marquardt steps from `x` (its objective `f`; each step kept only
+    /// if it lowers the objective). Returns the point reached, its objective, the replays made,
+    /// and the Jacobian there when the last step computed it. CMA-ES's step shrinks slowly along
     /// the valleys of ten parameters; the residuals' Gauss–Newton model walks down them.
-    pub(super) fn polish(&self, x: &[f64], steps: usize) -> Result<(Vec<f64>, usize), SimError> {
-        let (mut x, mut f) = (x.to_vec(), self.objective(x));
-        let (mut lambda, mut replays) = (1e-2, 1);
+    pub(super) fn polish(&self, x: &[f64], f: f64, steps: usize) -> Result<(Vec<f64>, f64, usize, Option<Jacobian>), SimError> {
+        let (mut x, mut f) = (x.to_vec(), f);
+        let (mut lambda, mut replays) = (1e-2, 0);
         for _ in 0..steps {
-            let (r, jac) = self.jacobian(&x)?;
+            let at_x = self.jacobian(&x)?;
             replays += 1 + 2 * x.len();
-            let (jtj, g) = (jac.transpose() * &jac, jac.transpose() * DVector::from_column_slice(&r));
-            let mut improved = false;
-            for _ in 0..4 {
+            let (jtj, g) = (at_x.jac.transpose() * &at_x.jac, at_x.jac.transpose() * DVector::from_column_slice(&at_x.residuals));
+            let step = |x: &[f64], lambda: f64| -> Option<Vec<f64>> {
                 let mut a = jtj.clone();
                 for k in 0..a.nrows() {
                     a[(k, k)] += lambda * jtj[(k, k)].max(1e-9);
                 }
-                let Some(delta) = a.lu().solve(&-&g) else { break };
-                let candidate: Vec<f64> = x.iter().zip(delta.iter()).map(|(xi, d)| xi + d.clamp(-0.3, 0.3)).collect();
-                let fc = self.objective(&candidate);
-                replays += 1;
-                if fc < f {
-                    (x, f, improved) = (candidate, fc, true);
-                    lambda /= 3.0;
-                    break;
+                let delta = a.lu().solve(&-&g)?;
+                Some(x.iter().zip(delta.iter()).map(|(xi, d)| xi + d.clamp(-0.3, 0.3)).collect())
+            };
+            // Up to four damping factors, each ten times the last, the first that lowers the
+            // objective kept. Two are replayed at once (both cores); the second counts only
+            // where the first failed, so the steps taken are those of one try after another.
+            let (mut tries, mut improved, mut solvable) = (0, false, true);
+            while tries < 4 && solvable && !improved {
+                let mut candidates = Vec::new();
+                for k in 0..2.min(4 - tries) {
+                    match step(&x, if k == 0 { lambda } else { lambda * 10.0 }) {
+                        Some(c) => candidates.push(c),
+                        None => break,
+                    }
                 }
-                lambda *= 10.0;
+                solvable = candidates.len() == 2.min(4 - tries);
+                let values = in_parallel(&candidates, |c| self.objective(c));
+                replays += candidates.len();
+                for (c, fc) in candidates.into_iter().zip(values) {
+                    tries += 1;
+                    if fc < f {
+                        (x, f, improved) = (c, fc, true);
+                        lambda /= 3.0;
+                        break;
+                    }
+                    lambda *= 10.0;
+                }
             }
             if !improved {
-                break;
+                return Ok((x, f, replays, Some(at_x)));
             }
         }
-        Ok((x, replays))
+        Ok((x, f, replays, None))
     }
 
-    /// One standard error per coordinate at `x`, from the residuals' Jacobian by central
-    /// differences (a parameter that changes no residual has none: infinite).
-    pub(super) fn standard_errors(&self, x: &[f64]) -> Result<Vec<f64>, SimError> {
+    /// One standard error per coordinate at `x`, from the residuals' Jacobian there (`at_x`,
+    /// or by central differences), and the held-out windows' errors at `x` (a parameter that
+    /// changes no residual has no standard error: infinite).
+    pub(super) fn standard_errors(&self, x: &[f64], at_x: Option<Jacobian>) -> Result<(Vec<f64>, ErrorSums), SimError> {
         let n = x.len();
-        let (r0, jac) = self.jacobian(x)?;
+        let Jacobian { residuals: r0, jac, held_out } = match at_x {
+            Some(j) => j,
+            None => self.jacobian(x)?,
+        };
         // Window-clustered (sandwich) covariance H⁻¹ (Σ_w g_w g_wᵀ) H⁻¹, g_w = J_wᵀ r_w: errors
         // within a window are correlated in any way (the gait's contacts, the jitter's
         // transients), windows are independent.
@@ -105,6 +128,6 @@ impl Fitter {
                 out[j] = if s.is_finite() { s } else { f64::INFINITY };
             }
         }
-        Ok(out)
+        Ok((out, held_out))
     }
 }

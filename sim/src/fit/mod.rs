@@ -37,7 +37,8 @@ pub const SPREAD_DRAWS: usize = 3;
 #[derive(Clone, Debug)]
 pub struct FitOptions {
     /// The optimiser's budget, in predictions of the recording (each one replay of it where its
-    /// telemetry reports the frame waits, else one or two: [`predict::predict`]).
+    /// telemetry reports the frame waits, else one or two: [`predict::predict`]); 1,200 by
+    /// default (the drawn perturbations' fits at it: README "Bringing up your robot").
     pub max_evals: usize,
     /// Every this-many-th window is held out of the fit (and the errors reported on them).
     pub holdout_every: usize,
@@ -53,7 +54,7 @@ pub struct FitOptions {
 
 impl Default for FitOptions {
     fn default() -> Self {
-        Self { max_evals: 1400, holdout_every: 4, seed: 7, only: Vec::new(), weighed_kg: None }
+        Self { max_evals: 1200, holdout_every: 4, seed: 7, only: Vec::new(), weighed_kg: None }
     }
 }
 
@@ -156,7 +157,7 @@ impl Fitter {
         let active: Vec<usize> = (0..PARAMS.len()).filter(|&i| PARAMS[i].applies(config, model) && wanted(&PARAMS[i])).collect();
         let nominal = active.iter().map(|&i| PARAMS[i].get(config, model)).collect();
         let commands: Vec<_> = rec.rows.iter().map(|r| r.cmd.targets).collect();
-        let waits = frame_waits(rec);
+        let waits = predict::frame_waits(rec);
         let predictor = predict::predictor_config(config, options.seed);
         predict::measure_spread(&mut windows, &commands, &predictor, model, SPREAD_DRAWS)?;
         Ok(Self { windows, commands, waits, config: predictor, model: model.clone(), active, nominal, options })
@@ -182,6 +183,22 @@ impl Fitter {
         Ok(self.windows.iter().zip(predicted).filter(|(w, _)| w.held_out == held_out).unzip())
     }
 
+    /// One replay at `x`: the fitted windows with their predictions, and the held-out windows'
+    /// errors.
+    fn replay(&self, x: &[f64]) -> Result<(Fitted<'_>, ErrorSums), SimError> {
+        let (config, model) = self.candidate(x);
+        let predicted = predict::predict(&self.windows, &self.commands, self.waits.as_deref(), &config, &model)?;
+        let (mut fitted, mut held_out) = (Vec::new(), ErrorSums::default());
+        for (w, p) in self.windows.iter().zip(predicted) {
+            if w.held_out {
+                held_out.add(&problem::errors(w, &p));
+            } else {
+                fitted.push((w, p));
+            }
+        }
+        Ok((fitted, held_out))
+    }
+
     fn errors(&self, x: &[f64], held_out: bool) -> Result<ErrorSums, SimError> {
         let (windows, predicted) = self.predict(x, held_out)?;
         Ok(problem::total(&windows, &predicted))
@@ -197,10 +214,11 @@ impl Fitter {
         self.active.iter().any(|&i| PARAMS[i].name == "body mass")
     }
 
-    /// CMA-ES from `start` with step `sigma` over `evals` replays; the best point and the
-    /// replays made. `start` itself stays the answer if nothing sampled beats it (CMA-ES samples
-    /// around its mean and never the mean itself).
-    fn minimise(&self, start: &[f64], sigma: f64, evals: usize, began: Instant, progress: &mut dyn FnMut(&Progress)) -> Result<(Vec<f64>, usize), SimError> {
+    /// CMA-ES from `start` (its objective `start_value`) with step `sigma` over `evals`
+    /// replays; the best point, its objective and the replays made. `start` itself stays the
+    /// answer if nothing sampled beats it (CMA-ES samples around its mean and never the mean
+    /// itself).
+    fn minimise(&self, start: &[f64], start_value: f64, sigma: f64, evals: usize, began: Instant, progress: &mut dyn FnMut(&Progress)) -> Result<(Vec<f64>, f64, usize), SimError> {
         let objective = |x: &cmaes::DVector<f64>| self.objective(x.as_slice());
         let mut options = cmaes::CMAESOptions::new(start.to_vec(), sigma);
         // With the body mass fitted the objective has the force-scale valley and minima beside
@@ -224,11 +242,11 @@ impl Fitter {
                 break;
             }
         }
-        let best = match cma.overall_best_individual() {
-            Some(b) if b.value < self.objective(start) => b.point.as_slice().to_vec(),
-            _ => start.to_vec(),
+        let (best, value) = match cma.overall_best_individual() {
+            Some(b) if b.value < start_value => (b.point.as_slice().to_vec(), b.value),
+            _ => (start.to_vec(), start_value),
         };
-        Ok((best, cma.function_evals()))
+        Ok((best, value, cma.function_evals()))
     }
 
     /// Fits: CMA-ES from the nominal twin, then each parameter's uncertainty at the optimum.
@@ -236,25 +254,29 @@ impl Fitter {
         let began = Instant::now();
         let n = self.active.len();
         let zero = vec![0.0; n];
+        // The nominal twin's errors: the report's "before", and where CMA-ES starts.
+        let (fitted, before) = self.replay(&zero)?;
+        let (windows, predicted): (Vec<_>, Vec<_>) = fitted.into_iter().unzip();
+        let fit_before = problem::total(&windows, &predicted).objective().min(1e6);
         // CMA-ES from the nominal twin with 3/5 of the replays, then again from its best with a
         // third of the step: the first run's step has shrunk slowly along the valleys by the end
         // (seeds 1 and 3 of `fit_recovery --seeds` stopped at twice and four times the truth's
         // objective after 800 replays).
-        let (mut best, mut evaluations, mut lowest) = (zero.clone(), 0, f64::INFINITY);
+        let (mut best, mut value, mut evaluations, mut lowest) = (zero.clone(), fit_before, 0, f64::INFINITY);
         for (sigma, until) in [(0.5, self.options.max_evals * 3 / 5), (0.15, self.options.max_evals)] {
             let budget = until.saturating_sub(evaluations);
             if budget == 0 {
                 continue;
             }
-            let (found, more) = self.minimise(&best, sigma, budget, began, &mut |p| {
+            let (found, found_value, more) = self.minimise(&best, value, sigma, budget, began, &mut |p| {
                 lowest = lowest.min(p.best);
                 progress(&Progress { evaluations: evaluations + p.evaluations, best: lowest, ..*p })
             })?;
-            (best, evaluations) = (found, evaluations + more);
+            (best, value, evaluations) = (found, found_value, evaluations + more);
         }
-        let (best, polished) = self.polish(&best, POLISH_STEPS)?;
+        let (best, fit_after, polished, at_best) = self.polish(&best, value, POLISH_STEPS)?;
         evaluations += polished;
-        let sigma = self.standard_errors(&best)?;
+        let (sigma, after) = self.standard_errors(&best, at_best)?;
         let mass_fitted = self.fits_body_mass();
         let params = (0..n)
             .map(|k| {
@@ -279,10 +301,10 @@ impl Fitter {
             .collect();
         let report = FitReport {
             params,
-            before_error: SignalErrors::of(&self.errors(&zero, true)?),
-            after_error: SignalErrors::of(&self.errors(&best, true)?),
-            fit_before: self.objective(&zero),
-            fit_after: self.objective(&best),
+            before_error: SignalErrors::of(&before),
+            after_error: SignalErrors::of(&after),
+            fit_before,
+            fit_after,
             windows_fitted: self.selected(false).len(),
             windows_held_out: self.selected(true).len(),
             evaluations,
@@ -295,6 +317,19 @@ impl Fitter {
         Ok((report, best))
     }
 
+}
+
+/// The fitted windows of one replay, each with its prediction.
+type Fitted<'a> = Vec<(&'a Window, Vec<Measured>)>;
+
+/// `f` of each item, each on its own thread (the fit's replays are independent; the OS shares
+/// the cores out), in order.
+fn in_parallel<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
+    std::thread::scope(|s| {
+        let f = &f;
+        let handles: Vec<_> = items.iter().map(|item| s.spawn(move || f(item))).collect();
+        handles.into_iter().map(|h| h.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))).collect()
+    })
 }
 
 /// `model` with its body's mass from the robot weighed at `kg` (none: as it is).
@@ -312,31 +347,6 @@ fn weighed(model: &RobotModel, kg: Option<f64>) -> Result<RobotModel, SimError> 
     Ok(model.with_body_inertial(kg - others, com))
 }
 
-/// Each row's command's timing ([`predict::Logged`]) from the first telemetry that
-/// acknowledges it (`last_cmd_seq` at or past its `seq`), with that telemetry's `frame_wait_us`
-/// where it names the command; none at all if no telemetry reports a wait.
-fn frame_waits(rec: &Recording) -> Option<Vec<predict::Logged>> {
-    if !rec.rows.iter().any(|r| r.telemetry.frame_wait_us.is_some()) {
-        return None;
-    }
-    let mut r = 0;
-    let timing = rec.rows.iter().enumerate().map(|(k, row)| {
-        r = r.max(k);
-        while rec.rows.get(r).is_some_and(|t| t.telemetry.last_cmd_seq < row.cmd.seq) {
-            r += 1;
-        }
-        match rec.rows.get(r).map(|t| &t.telemetry) {
-            Some(t) if t.last_cmd_seq == row.cmd.seq => match t.frame_wait_us {
-                Some(us) if us.is_finite() && us >= 0.0 => predict::Logged::Wait(f64::from(us) * 1e-6),
-                _ => predict::Logged::Unknown,
-            },
-            Some(_) => predict::Logged::Superseded(r - k),
-            None => predict::Logged::Unknown,
-        }
-    });
-    Some(timing.collect())
-}
-
 impl Fitter {
     /// A parametric bootstrap of the fit at `x` — the local standard error sees neither the
     /// objective's valleys nor the predictor's bias: `draws` resamples (the recording's
@@ -350,7 +360,8 @@ impl Fitter {
                 twin.seed = nominal.seed.wrapping_add(1 + b as u64);
                 let resample = known::replay(&twin, &model, rec).map_err(|e| SimError::Fit(format!("bootstrap resample {}: {e}", b + 1)))?;
                 let refit = Fitter::new(&resample, nominal, &self.model, self.options.clone())?;
-                let (best, _) = refit.minimise(&vec![0.0; self.active.len()], 0.5, self.options.max_evals, Instant::now(), &mut |p| progress(b, p))?;
+                let zero = vec![0.0; self.active.len()];
+                let (best, _, _) = refit.minimise(&zero, refit.objective(&zero), 0.5, self.options.max_evals, Instant::now(), &mut |p| progress(b, p))?;
                 Ok(best)
             })
             .collect()

@@ -3,6 +3,7 @@
 //! mean over the timing's jitter); and how far the twin's own timing draws spread in each window.
 
 use quaid_robot::NUM_SERVOS;
+use quaid_robot::recording::Recording;
 
 use super::problem::{ErrorSums, Measured, SMOOTHING, Window, errors, pose6, relative, smooth};
 use crate::{RobotModel, SimError, Twin, TwinConfig};
@@ -185,21 +186,38 @@ fn replay(windows: &[Window], commands: &[[f32; NUM_SERVOS]], config: &TwinConfi
     Ok(out)
 }
 
+/// Each row's command's timing ([`Logged`]) from the first telemetry that
+/// acknowledges it (`last_cmd_seq` at or past its `seq`), with that telemetry's `frame_wait_us`
+/// where it names the command; none at all if no telemetry reports a wait.
+pub(super) fn frame_waits(rec: &Recording) -> Option<Vec<Logged>> {
+    if !rec.rows.iter().any(|r| r.telemetry.frame_wait_us.is_some()) {
+        return None;
+    }
+    let mut r = 0;
+    let timing = rec.rows.iter().enumerate().map(|(k, row)| {
+        r = r.max(k);
+        while rec.rows.get(r).is_some_and(|t| t.telemetry.last_cmd_seq < row.cmd.seq) {
+            r += 1;
+        }
+        match rec.rows.get(r).map(|t| &t.telemetry) {
+            Some(t) if t.last_cmd_seq == row.cmd.seq => match t.frame_wait_us {
+                Some(us) if us.is_finite() && us >= 0.0 => Logged::Wait(f64::from(us) * 1e-6),
+                _ => Logged::Unknown,
+            },
+            Some(_) => Logged::Superseded(r - k),
+            None => Logged::Unknown,
+        }
+    });
+    Some(timing.collect())
+}
+
 /// Measures each window's [`Window::spread`]: `draws` replays of the recording in a twin of
 /// `config` and `model` with its own random command timing, one seed each, compared pairwise.
 pub fn measure_spread(windows: &mut [Window], commands: &[[f32; NUM_SERVOS]], config: &TwinConfig, model: &RobotModel, draws: usize) -> Result<(), SimError> {
-    let replays: Vec<Result<Vec<Vec<Measured>>, SimError>> = std::thread::scope(|scope| {
-        let handles: Vec<_> = (0..draws as u64)
-            .map(|j| {
-                let mut c = config.clone();
-                c.seed = c.seed.wrapping_add(1 + j);
-                let windows = &*windows;
-                scope.spawn(move || replay(windows, commands, &c, model, Timing::Drawn))
-            })
-            .collect();
-        handles.into_iter().map(|h| h.join().expect("a replay does not panic")).collect()
-    });
-    let mut replays = replays.into_iter().collect::<Result<Vec<_>, _>>()?;
+    let seeds: Vec<u64> = (0..draws as u64).map(|j| config.seed.wrapping_add(1 + j)).collect();
+    let shared: &[Window] = windows;
+    let drawn = |seed: &u64| replay(shared, commands, &TwinConfig { seed: *seed, ..config.clone() }, model, Timing::Drawn);
+    let mut replays = super::in_parallel(&seeds, drawn).into_iter().collect::<Result<Vec<_>, _>>()?;
     for r in replays.iter_mut().flatten() {
         smooth(r, SMOOTHING);
     }

@@ -287,7 +287,7 @@ pub struct FitArgs {
     pub out: Option<PathBuf>,
     /// The optimiser's budget, in predictions of the recording (each one replay of it where the
     /// telemetry reports the PWM frame waits, else one or two).
-    #[arg(long, default_value_t = 1400)]
+    #[arg(long, default_value_t = quaid_sim::fit::FitOptions::default().max_evals)]
     pub evals: usize,
     /// Fit only these parameters (comma-separated names, as the report lists them).
     #[arg(long, value_delimiter = ',')]

@@ -191,8 +191,13 @@ fn markdown(r: &FitReport, log: &Path, twin: &Path) -> String {
 /// position, its current, the body's height and yaw.
 fn plots(fitter: &Fitter, x: &[f64], out: &Path) -> Result<()> {
     let zero = vec![0.0; x.len()];
-    let (windows, before) = fitter.predict(&zero, true)?;
-    let (_, after) = fitter.predict(x, true)?;
+    // The two replays at once (both cores).
+    let (before, after) = std::thread::scope(|s| {
+        let before = s.spawn(|| fitter.predict(&zero, true));
+        let after = fitter.predict(x, true);
+        (before.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)), after)
+    });
+    let ((windows, before), (_, after)) = (before?, after?);
     let Some(w) = windows.first() else { return Ok(()) };
     let joint = 1; // fl knee: loaded standing, in every segment that moves
     let series = |f: &dyn Fn(&quaid_sim::fit::problem::Measured) -> Option<f32>, rows: &[quaid_sim::fit::problem::Measured]| -> Vec<(f64, f64)> {
