@@ -137,7 +137,7 @@ fn a_weighed_robot_gives_the_fit_its_body_mass() {
 ///
 /// Seed 2 only, the hardest of the three the issue asks for: with 1,000 or 600 predictions its
 /// gear friction stops 10.5 % low, called identifiable, where seed 1 passes at both (measured).
-/// One fit is about 12 min on a slow 2-core host; three put CI at 89 min of its 90 (about 75
+/// One fit of 1,400 was about 13 min on a slow 2-core host; three put CI at 89 min of its 90 (75
 /// without the 13.5 min of rebuilds `.ci/run` has since dropped). All three:
 /// `fit_recovery -- 1200 --seeds 1,2,3 --weighed` (the same fits; the log in
 /// `learner/results/fit-recovery/weighed-1200-seeds-1-2-3.log`, README "Bringing up your robot").
