@@ -199,14 +199,9 @@ impl Fitter {
         Ok((fitted, held_out))
     }
 
-    fn errors(&self, x: &[f64], held_out: bool) -> Result<ErrorSums, SimError> {
-        let (windows, predicted) = self.predict(x, held_out)?;
-        Ok(problem::total(&windows, &predicted))
-    }
-
     /// The objective on the fitted windows (a candidate the twin refuses costs a large number).
     fn objective(&self, x: &[f64]) -> f64 {
-        self.errors(x, false).map_or(1e6, |e| e.objective()).min(1e6)
+        self.predict(x, false).map_or(1e6, |(windows, predicted)| problem::total(&windows, &predicted).objective()).min(1e6)
     }
 
     /// Whether the body's mass is among the parameters fitted (the robot not weighed).
